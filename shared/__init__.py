@@ -1,5 +1,63 @@
-"""codriver's wire contract: messages, codec, key expressions, commands, zenoh sessions, clocks."""
+"""codriver's wire contract: messages, codec, key expressions, commands, zenoh sessions, clocks.
 
+Both sides import only what is listed here; `tests/shared/test_public_api.py` checks that.
+"""
+
+from shared.clock import Clock, ManualClock, MonotonicClock
+from shared.codec import MAX_MESSAGE_BYTES, decode, decode_as, encode
 from shared.commands import Command
+from shared.errors import CodriverError, ConfigError, ProtocolError
+from shared.keys import DEFAULT_PREFIX, Keys, is_valid_id
+from shared.messages import (
+    MAX_DIMENSION_PX,
+    MAX_IMAGE_BYTES,
+    MAX_REASONING_CHARS,
+    SCHEMA_VERSION,
+    Control,
+    ControlAction,
+    Frame,
+    Instruction,
+    Message,
+    Mode,
+    Telemetry,
+)
+from shared.session import (
+    SessionConfig,
+    TlsFiles,
+    add_session_args,
+    open_session,
+    session_config_from_args,
+)
 
-__all__ = ["Command"]
+__all__ = [
+    "DEFAULT_PREFIX",
+    "MAX_DIMENSION_PX",
+    "MAX_IMAGE_BYTES",
+    "MAX_MESSAGE_BYTES",
+    "MAX_REASONING_CHARS",
+    "SCHEMA_VERSION",
+    "Clock",
+    "CodriverError",
+    "Command",
+    "ConfigError",
+    "Control",
+    "ControlAction",
+    "Frame",
+    "Instruction",
+    "Keys",
+    "ManualClock",
+    "Message",
+    "Mode",
+    "MonotonicClock",
+    "ProtocolError",
+    "SessionConfig",
+    "Telemetry",
+    "TlsFiles",
+    "add_session_args",
+    "decode",
+    "decode_as",
+    "encode",
+    "is_valid_id",
+    "open_session",
+    "session_config_from_args",
+]

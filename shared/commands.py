@@ -16,13 +16,13 @@ class Command(enum.StrEnum):
     RIGHT = "RIGHT"
 
     @property
-    def index(self) -> int:
+    def row(self) -> int:
         """Row of this command in the policy's V matrix and class vector p."""
         return _ORDER.index(self)
 
     @classmethod
-    def from_index(cls, index: int) -> Command:
-        return _ORDER[index]
+    def from_row(cls, row: int) -> Command:
+        return _ORDER[row]
 
     @classmethod
     def from_word(cls, word: str) -> Command | None:

@@ -1,0 +1,162 @@
+"""Zenoh sessions from a small typed config, from CLI flags, or from a user's json5 file.
+
+Sessions are always opened through `open_session`, a context manager that closes them: an
+unclosed session keeps non-daemon threads alive and the interpreter hangs at exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Literal
+
+import zenoh
+
+from shared.errors import ConfigError
+
+Mode = Literal["peer", "client", "router"]
+MODES: tuple[Mode, ...] = ("peer", "client", "router")
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class TlsFiles:
+    """PEM files for `tls/...` endpoints. `cert` + `key` identify this side (a listener always
+    needs them; a connecting side needs them for mutual TLS). `root_ca` verifies the other side."""
+
+    root_ca: Path
+    cert: Path | None = None
+    key: Path | None = None
+    mutual: bool = False
+
+    def __post_init__(self) -> None:
+        if (self.cert is None) != (self.key is None):
+            raise ConfigError("TLS needs both a certificate and its private key, or neither")
+        if self.mutual and self.cert is None:
+            raise ConfigError("mutual TLS needs this side's certificate and private key")
+        for path in (self.root_ca, self.cert, self.key):
+            if path is not None and not path.is_file():
+                raise ConfigError(f"TLS file not found: {path}")
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class SessionConfig:
+    """What codriver needs to say about a zenoh session. Fields set here override `json5_file`.
+
+    A `client` session fails to open while its router is unreachable; a `peer` that connects
+    opens anyway and keeps retrying every `retry_max_ms` at most, which is what a car wants: it
+    drives on its own until the advisor appears, and finds a restarted advisor within a second.
+    """
+
+    mode: Mode = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    tls: TlsFiles | None = None
+    json5_file: Path | None = None
+    retry_max_ms: int = 1000
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"zenoh mode {self.mode!r} is not one of {', '.join(MODES)}")
+        for endpoint in (*self.listen, *self.connect):
+            if "/" not in endpoint:
+                raise ConfigError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
+        if self.retry_max_ms < 1:
+            raise ConfigError("retry_max_ms must be >= 1")
+        if self.json5_file is not None and not self.json5_file.is_file():
+            raise ConfigError(f"zenoh config file not found: {self.json5_file}")
+
+    def to_zenoh(self) -> zenoh.Config:
+        if self.json5_file is not None:
+            try:
+                config = zenoh.Config.from_file(str(self.json5_file))
+            except Exception as err:  # zenoh raises its own ZError for any invalid file
+                raise ConfigError(f"cannot read zenoh config {self.json5_file}: {err}") from err
+        else:
+            config = zenoh.Config()
+        settings: dict[str, object] = {
+            "mode": self.mode,
+            "scouting/multicast/enabled": self.multicast_scouting,
+            "connect/retry": {
+                "period_init_ms": min(250, self.retry_max_ms),
+                "period_max_ms": self.retry_max_ms,
+                "period_increase_factor": 2,
+            },
+        }
+        if self.listen:
+            settings["listen/endpoints"] = list(self.listen)
+        if self.connect:
+            settings["connect/endpoints"] = list(self.connect)
+        if self.tls is not None:
+            settings.update(_tls_settings(self.tls, listening=bool(self.listen)))
+        for key, value in settings.items():
+            config.insert_json5(key, json.dumps(value))
+        return config
+
+
+def _tls_settings(tls: TlsFiles, *, listening: bool) -> dict[str, object]:
+    prefix = "transport/link/tls/"
+    settings: dict[str, object] = {prefix + "root_ca_certificate": str(tls.root_ca)}
+    if tls.cert is not None and tls.key is not None:
+        if listening:
+            settings[prefix + "listen_certificate"] = str(tls.cert)
+            settings[prefix + "listen_private_key"] = str(tls.key)
+        settings[prefix + "connect_certificate"] = str(tls.cert)
+        settings[prefix + "connect_private_key"] = str(tls.key)
+    settings[prefix + "enable_mtls"] = tls.mutual
+    return settings
+
+
+@contextlib.contextmanager
+def open_session(config: SessionConfig) -> Iterator[zenoh.Session]:
+    """Open a session and always close it."""
+    try:
+        session = zenoh.open(config.to_zenoh())
+    except zenoh.ZError as err:
+        raise ConfigError(f"cannot open zenoh session: {err}") from err
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def add_session_args(parser: argparse.ArgumentParser, *, mode: Mode) -> None:
+    """The zenoh flags both CLIs share; `mode` is this program's default."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument("--mode", choices=MODES, default=mode, help=f"session mode ({mode})")
+    group.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )  # fmt: skip
+    group.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
+    )  # fmt: skip
+    group.add_argument(
+        "--scouting", action="store_true", help="enable multicast scouting (off by default)"
+    )
+    group.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a zenoh json5 file")
+    group.add_argument("--tls-root-ca", type=Path, metavar="PEM", help="CA that signs peers")
+    group.add_argument("--tls-cert", type=Path, metavar="PEM", help="this side's certificate")
+    group.add_argument("--tls-key", type=Path, metavar="PEM", help="this side's private key")
+    group.add_argument("--mtls", action="store_true", help="require certificates on both sides")
+
+
+def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
+    tls = None
+    if args.tls_root_ca is not None:
+        tls = TlsFiles(args.tls_root_ca, args.tls_cert, args.tls_key, mutual=args.mtls)
+    elif args.tls_cert or args.tls_key or args.mtls:
+        raise ConfigError("TLS options need --tls-root-ca")
+    return SessionConfig(
+        mode=args.mode,
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        multicast_scouting=args.scouting,
+        tls=tls,
+        json5_file=args.zenoh_config,
+    )
