@@ -185,28 +185,42 @@ class Message:
     KIND: ClassVar[str] = ""
 
     def __post_init__(self) -> None:
-        for spec in dataclasses.fields(self):
-            value = spec.metadata["check"](spec.name, getattr(self, spec.name))
-            object.__setattr__(self, spec.name, value)
+        for name, check, _ in _specs(type(self)):
+            object.__setattr__(self, name, check(name, getattr(self, name)))
 
     def to_map(self) -> dict[str, Any]:
         """The msgpack map of this message, keys in wire order."""
         wire: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": self.KIND}
-        for spec in dataclasses.fields(self):
-            value = getattr(self, spec.name)
-            wire[spec.name] = value.value if isinstance(value, enum.Enum) else value
+        for name, _, _ in _specs(type(self)):
+            value = getattr(self, name)
+            wire[name] = value.value if isinstance(value, enum.Enum) else value
         return wire
 
     @classmethod
     def from_map(cls, wire: Mapping[str, Any]) -> Message:
         """Build from a decoded map (version and kind already checked); unknown keys ignored."""
         values: dict[str, Any] = {}
-        for spec in dataclasses.fields(cls):
-            if spec.name in wire:
-                values[spec.name] = wire[spec.name]
-            elif spec.default is dataclasses.MISSING:
-                raise ProtocolError("missing_field", f"{cls.KIND} has no {spec.name!r}")
+        for name, _, required in _specs(cls):
+            if name in wire:
+                values[name] = wire[name]
+            elif required:
+                raise ProtocolError("missing_field", f"{cls.KIND} has no {name!r}")
         return cls(**values)
+
+
+_SPECS: dict[type[Message], tuple[tuple[str, Check, bool], ...]] = {}
+
+
+def _specs(cls: type[Message]) -> tuple[tuple[str, Check, bool], ...]:
+    """(name, check, required) of each field in wire order, computed once per class."""
+    specs = _SPECS.get(cls)
+    if specs is None:
+        specs = tuple(
+            (spec.name, spec.metadata["check"], spec.default is dataclasses.MISSING)
+            for spec in dataclasses.fields(cls)
+        )
+        _SPECS[cls] = specs
+    return specs
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
