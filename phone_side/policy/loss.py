@@ -1,0 +1,29 @@
+"""The paper's loss, written once: L = (V[c,0] - y_s)^2 + (V[c,1] - y_t)^2 - k * log p[c]."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def policy_loss(
+    V: torch.Tensor,
+    logits: torch.Tensor,
+    label: torch.Tensor,
+    steering: torch.Tensor,
+    throttle: torch.Tensor,
+    k: float,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Batch mean of the paper's per-sample loss, and its parts (for logging).
+
+    V (B, 3, 2), logits (B, 3), label (B,) int64 route class, steering/throttle (B,).
+    Only the labelled row of V is trained: the other rows are the other route types' actions.
+    """
+    B = V.shape[0]
+    V_c = V[torch.arange(B), label]  # (B, 2): the row of the route's own class
+    steer_sq = (V_c[:, 0] - steering) ** 2  # (B,)
+    throttle_sq = (V_c[:, 1] - throttle) ** 2  # (B,)
+    nll = F.cross_entropy(logits, label, reduction="none")  # (B,) = -log p[c], stably
+    loss = (steer_sq + throttle_sq + k * nll).mean()
+    parts = {"steer_mse": steer_sq.mean(), "throttle_mse": throttle_sq.mean(), "nll": nll.mean()}
+    return loss, parts
