@@ -51,7 +51,7 @@ class SessionConfig:
     drives on its own until the advisor appears, and finds a restarted advisor within a second.
     """
 
-    mode: Mode = "peer"
+    mode: Mode | None = "peer"  # None: the json5 file's mode, else zenoh's default (peer)
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
@@ -60,7 +60,7 @@ class SessionConfig:
     retry_max_ms: int = 1000
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
+        if self.mode is not None and self.mode not in MODES:
             raise ConfigError(f"zenoh mode {self.mode!r} is not one of {', '.join(MODES)}")
         for endpoint in (*self.listen, *self.connect):
             if "/" not in endpoint:
@@ -79,7 +79,6 @@ class SessionConfig:
         else:
             config = zenoh.Config()
         settings: dict[str, object] = {
-            "mode": self.mode,
             "scouting/multicast/enabled": self.multicast_scouting,
             "connect/retry": {
                 "period_init_ms": min(250, self.retry_max_ms),
@@ -87,6 +86,8 @@ class SessionConfig:
                 "period_increase_factor": 2,
             },
         }
+        if self.mode is not None:
+            settings["mode"] = self.mode
         if self.listen:
             settings["listen/endpoints"] = list(self.listen)
         if self.connect:
@@ -107,7 +108,8 @@ def _tls_settings(tls: TlsFiles, *, listening: bool) -> dict[str, object]:
             settings[prefix + "listen_private_key"] = str(tls.key)
         settings[prefix + "connect_certificate"] = str(tls.cert)
         settings[prefix + "connect_private_key"] = str(tls.key)
-    settings[prefix + "enable_mtls"] = tls.mutual
+    if tls.mutual:  # never switch off mutual TLS that a json5 file asks for
+        settings[prefix + "enable_mtls"] = True
     return settings
 
 
@@ -125,9 +127,14 @@ def open_session(config: SessionConfig) -> Iterator[zenoh.Session]:
 
 
 def add_session_args(parser: argparse.ArgumentParser, *, mode: Mode) -> None:
-    """The zenoh flags both CLIs share; `mode` is this program's default."""
+    """The zenoh flags both CLIs share; `mode` is this program's default, used unless --mode or
+    a --zenoh-config file says otherwise."""
     group = parser.add_argument_group("zenoh")
-    group.add_argument("--mode", choices=MODES, default=mode, help=f"session mode ({mode})")
+    group.add_argument(
+        "--mode", choices=MODES, default=None,
+        help=f"session mode (default: the --zenoh-config file's, else {mode})",
+    )  # fmt: skip
+    parser.set_defaults(zenoh_default_mode=mode)
     group.add_argument(
         "--listen", action="append", default=[], metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
@@ -152,8 +159,11 @@ def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
         tls = TlsFiles(args.tls_root_ca, args.tls_cert, args.tls_key, mutual=args.mtls)
     elif args.tls_cert or args.tls_key or args.mtls:
         raise ConfigError("TLS options need --tls-root-ca")
+    mode = args.mode
+    if mode is None and args.zenoh_config is None:
+        mode = args.zenoh_default_mode
     return SessionConfig(
-        mode=args.mode,
+        mode=mode,
         listen=tuple(args.listen),
         connect=tuple(args.connect),
         multicast_scouting=args.scouting,

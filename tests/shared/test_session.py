@@ -43,6 +43,16 @@ def test_json5_file_is_the_base_and_fields_override(tmp_path: Path) -> None:
     assert json.loads(config.get_json("metadata")) == {"name": "lab"}
 
 
+def test_the_file_mode_stands_unless_a_flag_overrides_it(tmp_path: Path) -> None:
+    path = tmp_path / "router.json5"
+    path.write_text('{ mode: "router" }')
+    from_file = _parse("--zenoh-config", str(path)).to_zenoh()
+    assert json.loads(from_file.get_json("mode")) == "router"
+    overridden = _parse("--zenoh-config", str(path), "--mode", "peer").to_zenoh()
+    assert json.loads(overridden.get_json("mode")) == "peer"
+    assert _parse().mode == "client"
+
+
 def test_bad_configs_say_what_is_wrong(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="endpoint"):
         SessionConfig(connect=("127.0.0.1:7447",))
@@ -67,6 +77,10 @@ def test_tls_files_land_in_the_zenoh_config(tmp_path: Path) -> None:
     assert link["root_ca_certificate"] == str(tmp_path / "ca.pem")
     assert link["connect_certificate"] == str(tmp_path / "car.pem")
     assert link["enable_mtls"] is True
+    path = tmp_path / "mtls.json5"
+    path.write_text("{ transport: { link: { tls: { enable_mtls: true } } } }")
+    one_sided = SessionConfig(json5_file=path, tls=TlsFiles(tmp_path / "ca.pem")).to_zenoh()
+    assert json.loads(one_sided.get_json("transport/link/tls/enable_mtls")) is True
 
 
 def test_sessions_are_closed_by_the_context_manager() -> None:
