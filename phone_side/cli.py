@@ -10,7 +10,15 @@ import sys
 # Modules that each define `register(subparsers)`, adding one subcommand whose parser sets
 # `func=<callable(args) -> int>`. They keep heavy imports (torch, pybullet) inside that callable,
 # so `--help` stays fast and a car without the simulator still starts.
-SUBCOMMAND_MODULES: tuple[str, ...] = ()
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "phone_side.policy.train_cli",
+    "phone_side.policy.export_cli",
+    "phone_side.openbot_import",
+    "phone_side.sim.collect",
+    "phone_side.sim.cli",
+    "phone_side.drive_cli",
+    "phone_side.record_cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

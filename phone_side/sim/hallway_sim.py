@@ -160,11 +160,11 @@ class HallwaySim:
 
     def frame_meta(self) -> dict[str, Any]:
         """Ground truth for a wire Frame's `meta` (msgpack-able: str, float, int only)."""
-        x_m, y_m, yaw = self.pose
+        x_m, y_m, yaw = (float(v) for v in self.pose)  # plain floats: numpy's are not msgpack
         return {
             "scenario": self.scenario.name,
             "oracle": self.oracle_command().value,
-            "t_sim_s": round(self.t_s, 6),
+            "t_sim_s": round(float(self.t_s), 6),
             "x_m": round(x_m, 4),
             "y_m": round(y_m, 4),
             "yaw_rad": round(yaw, 5),

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from phone_side.sim import Expert, HallwaySim, Outcome
-from shared import Command
+from shared import Command, Frame
 
 
 def _drive(sim: HallwaySim, steering: float, throttle: float, max_steps: int = 2000) -> Outcome:
@@ -103,13 +103,16 @@ def test_step_advances_simulation_time_only() -> None:
             sim.step(float("nan"), 0.5)
 
 
-def test_frame_meta_is_small_and_msgpackable() -> None:
+def test_frame_meta_is_small_and_passes_the_wire_check() -> None:
     with HallwaySim("zigzag", width=32, height=16) as sim:
         sim.reset(seed=1)
+        sim.step(0.2, 0.5)
         meta = sim.frame_meta()
         assert meta["scenario"] == "zigzag" and meta["oracle"] == "RIGHT"
         assert {"t_sim_s", "x_m", "y_m"} <= set(meta)
         assert msgpack.unpackb(msgpack.packb(meta)) == meta
+        frame = Frame(vehicle="c", seq=0, t_capture_ns=0, width=1, height=1, image=b"x", meta=meta)
+        assert frame.meta == meta
 
 
 def test_images_show_the_scene_and_lighting_changes_them() -> None:

@@ -1,0 +1,168 @@
+"""The instruction cache: which advisor command the car may use right now, judged on its clock.
+
+Rules (design brief section 3):
+- accept an Instruction only if it is for this vehicle, names a `(frame_seq, t_capture_ns)` this
+  car published within the recent window, and answers a frame newer than the one in use;
+- reject everything else and count it by reason (wrong_vehicle, unknown_frame, older_frame,
+  malformed);
+- age = clock now - t_capture_ns; an instruction older than max_age is never used;
+- a nil command refreshes advisor liveness and changes no command.
+
+The cache is single-threaded: the control loop offers payloads it drained from the link. It
+does no waiting of its own, so an evaluation that injects advisor latency holds an instruction
+until `t_capture_ns + latency` on its clock and only then offers it.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+from dataclasses import dataclass
+
+from shared import Clock, Command, Instruction, ProtocolError, decode_as
+
+log = logging.getLogger(__name__)
+
+REJECT_REASONS = ("wrong_vehicle", "unknown_frame", "older_frame", "malformed")
+# More frames than any sane advise rate produces within a window; bounds memory under abuse.
+MAX_REMEMBERED_FRAMES = 1024
+
+
+@dataclass(frozen=True, slots=True)
+class Held:
+    """The instruction in use: its command and the frame it answers."""
+
+    command: Command
+    frame_seq: int
+    t_capture_ns: int
+
+    def age_ns(self, now_ns: int) -> int:
+        return now_ns - self.t_capture_ns
+
+
+class SentFrames:
+    """The frames this car published within the recent window, and which are still unanswered.
+
+    Keyed by the exact `(seq, t_capture_ns)` pair, so an instruction naming a frame we never
+    sent, or one we sent long ago (a replay), is recognised as unknown.
+    """
+
+    def __init__(self, window_ns: int, max_frames: int = MAX_REMEMBERED_FRAMES) -> None:
+        if window_ns <= 0:
+            raise ValueError("window_ns must be > 0")
+        self.window_ns = window_ns
+        self._answered: collections.OrderedDict[tuple[int, int], bool] = collections.OrderedDict()
+        self._max_frames = max_frames
+
+    def note_sent(self, seq: int, t_capture_ns: int) -> None:
+        self._answered[(seq, t_capture_ns)] = False
+        while len(self._answered) > self._max_frames:
+            self._answered.popitem(last=False)
+
+    def prune(self, now_ns: int) -> None:
+        """Forget frames captured more than a window ago (they are in send order)."""
+        while self._answered:
+            (_, t_capture_ns), _ = next(iter(self._answered.items()))
+            if now_ns - t_capture_ns <= self.window_ns:
+                break
+            self._answered.popitem(last=False)
+
+    def knows(self, seq: int, t_capture_ns: int) -> bool:
+        return (seq, t_capture_ns) in self._answered
+
+    def mark_answered(self, seq: int, t_capture_ns: int) -> None:
+        if (seq, t_capture_ns) in self._answered:
+            self._answered[(seq, t_capture_ns)] = True
+
+    def unanswered(self, now_ns: int, timeout_ns: int) -> int:
+        """Frames still waiting for an answer; one older than `timeout_ns` stops counting."""
+        return sum(
+            1
+            for (_, t_capture_ns), answered in self._answered.items()
+            if not answered and now_ns - t_capture_ns <= timeout_ns
+        )
+
+
+class InstructionCache:
+    """Holds the instruction in use; every judgement uses the injected clock."""
+
+    def __init__(
+        self,
+        vehicle: str,
+        clock: Clock,
+        *,
+        max_age_s: float,
+        window_s: float | None = None,
+    ) -> None:
+        if max_age_s <= 0:
+            raise ValueError("max_age_s must be > 0")
+        self.vehicle = vehicle
+        self.clock = clock
+        self.max_age_ns = round(max_age_s * 1e9)
+        # Remember sent frames for as long as an answer to them could still be used.
+        self.sent = SentFrames(round((window_s if window_s is not None else max_age_s) * 1e9))
+        self.rejected: collections.Counter[str] = collections.Counter(
+            {r: 0 for r in REJECT_REASONS}
+        )
+        self.accepted = 0
+        self.last_answer_ns: int | None = None  # car clock when the advisor last answered
+        self._held: Held | None = None
+        self._logged_causes: set[str] = set()
+
+    def clear(self) -> None:
+        """Forget the instruction in use and the frames sent (a new episode); counters stay."""
+        self._held = None
+        self.sent = SentFrames(self.sent.window_ns)
+
+    def note_sent(self, seq: int, t_capture_ns: int) -> None:
+        """Record a frame handed to the link, before it can possibly be answered."""
+        self.sent.note_sent(seq, t_capture_ns)
+
+    def offer_payload(self, payload: bytes) -> bool:
+        """Decode and offer one payload from the instruction key; True if accepted."""
+        try:
+            instruction = decode_as(payload, Instruction)
+        except ProtocolError as err:
+            return self._reject("malformed", f"malformed instruction: {err}", cause=err.reason)
+        return self.offer(instruction)
+
+    def offer(self, instruction: Instruction) -> bool:
+        """Judge one instruction now; True if accepted (a nil command only refreshes liveness)."""
+        now_ns = self.clock.now_ns()
+        self.sent.prune(now_ns)
+        if instruction.vehicle != self.vehicle:
+            return self._reject("wrong_vehicle", f"instruction for vehicle {instruction.vehicle!r}")
+        if not self.sent.knows(instruction.frame_seq, instruction.t_capture_ns):
+            return self._reject("unknown_frame", "instruction names a frame this car did not send")
+        # Any answer to a frame we sent proves the advisor alive and frees its in-flight slot.
+        self.sent.mark_answered(instruction.frame_seq, instruction.t_capture_ns)
+        self.last_answer_ns = now_ns
+        if self._held is not None and instruction.frame_seq <= self._held.frame_seq:
+            return self._reject(
+                "older_frame", "instruction answers a frame older than the one in use"
+            )
+        self.accepted += 1
+        if instruction.command is not None:
+            self._held = Held(instruction.command, instruction.frame_seq, instruction.t_capture_ns)
+        return True
+
+    def current(self) -> Held | None:
+        """The instruction in use now, or None when there is none or it is older than max age."""
+        held = self._held
+        if held is None or held.age_ns(self.clock.now_ns()) > self.max_age_ns:
+            return None
+        return held
+
+    def unanswered(self) -> int:
+        """Frames sent and not answered yet; a frame older than max age no longer counts."""
+        now_ns = self.clock.now_ns()
+        self.sent.prune(now_ns)
+        return self.sent.unanswered(now_ns, self.max_age_ns)
+
+    def _reject(self, reason: str, message: str, cause: str = "") -> bool:
+        self.rejected[reason] += 1
+        key = f"{reason}:{cause}"
+        if key not in self._logged_causes:  # once per cause: a flood must not flood the log
+            self._logged_causes.add(key)
+            log.warning("%s (reason %s; further ones are only counted)", message, reason)
+        return False

@@ -1,0 +1,123 @@
+"""Small fakes the car tests share: a policy, a camera, an actuator, an in-process link."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from phone_side.advisor_link import FrameJob
+from phone_side.cameras import CameraFrame
+from shared import Clock, Command, Instruction, Telemetry, encode
+
+VEHICLE = "car-1"
+
+
+def instruction_for(
+    seq: int,
+    t_capture_ns: int,
+    command: Command | None = Command.LEFT,
+    vehicle: str = VEHICLE,
+) -> Instruction:
+    return Instruction(
+        vehicle=vehicle,
+        frame_seq=seq,
+        t_capture_ns=t_capture_ns,
+        command=command,
+        backend="test",
+        model="test",
+        server="test-server",
+        t_server_recv_ns=0,
+        t_server_done_ns=1,
+    )
+
+
+@dataclass(frozen=True)
+class FakeAction:
+    steering: float
+    throttle: float
+    command: Command
+
+
+class FakePolicy:
+    """Steers by the instruction's row (LEFT -0.5, MIDDLE 0, RIGHT +0.5), throttle 0.8; its
+    own class head always says MIDDLE."""
+
+    STEERING: ClassVar[dict[Command, float]] = {
+        Command.LEFT: -0.5,
+        Command.MIDDLE: 0.0,
+        Command.RIGHT: 0.5,
+    }
+
+    def __init__(self) -> None:
+        self.calls: list[Command | None] = []
+
+    def act(self, image_rgb: np.ndarray, instruction: Command | None) -> FakeAction:
+        self.calls.append(instruction)
+        command = instruction or Command.MIDDLE
+        return FakeAction(self.STEERING[command], 0.8, command)
+
+
+class FakeCamera:
+    """A camera that captures a fresh frame whenever `capture()` is called."""
+
+    def __init__(self, clock: Clock, shape: tuple[int, int] = (48, 64)) -> None:
+        self.clock = clock
+        self.shape = shape
+        self._latest: CameraFrame | None = None
+        self._index = 0
+
+    def capture(self) -> CameraFrame:
+        image = np.full((*self.shape, 3), self._index % 256, dtype=np.uint8)
+        self._latest = CameraFrame(image, self.clock.now_ns(), self._index)
+        self._index += 1
+        return self._latest
+
+    def latest(self) -> CameraFrame | None:
+        return self._latest
+
+    def close(self) -> None:
+        pass
+
+
+class RecordingActuator:
+    def __init__(self) -> None:
+        self.applied: list[tuple[float, float]] = []
+
+    def apply(self, steering: float, throttle: float) -> None:
+        self.applied.append((steering, throttle))
+
+    def close(self) -> None:
+        pass
+
+
+@dataclass
+class FakeLink:
+    """An in-process advisor link; tests answer frames by pushing payloads."""
+
+    busy: bool = False
+    frames: list[FrameJob] = field(default_factory=list)
+    telemetry: list[Telemetry] = field(default_factory=list)
+    instructions: list[bytes] = field(default_factory=list)
+    controls: list[bytes] = field(default_factory=list)
+
+    def offer_frame(self, job: FrameJob) -> bool:
+        if self.busy:
+            return False
+        self.frames.append(job)
+        return True
+
+    def offer_telemetry(self, telemetry: Telemetry) -> None:
+        self.telemetry.append(telemetry)
+
+    def poll_instructions(self) -> list[bytes]:
+        out, self.instructions = self.instructions, []
+        return out
+
+    def poll_controls(self) -> list[bytes]:
+        out, self.controls = self.controls, []
+        return out
+
+    def answer(self, job: FrameJob, command: Command | None = Command.LEFT) -> None:
+        self.instructions.append(encode(instruction_for(job.seq, job.t_capture_ns, command)))

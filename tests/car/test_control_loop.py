@@ -1,0 +1,159 @@
+"""The control loop driven by tick() on an injected clock: modes, limits, advising, telemetry."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from phone_side.control_loop import ControlLoop, LoopConfig, apply_limits
+from phone_side.watchdog import WatchdogConfig
+from shared import Command, Control, ControlAction, ManualClock, Mode, encode
+from tests.car.helpers import (
+    VEHICLE,
+    FakeCamera,
+    FakeLink,
+    FakePolicy,
+    RecordingActuator,
+    instruction_for,
+)
+
+TICK_S = 1 / 30
+
+
+class Rig:
+    def __init__(self, **config: object) -> None:
+        self.clock = ManualClock(1_000_000_000)
+        self.camera = FakeCamera(self.clock)
+        self.actuator = RecordingActuator()
+        self.policy = FakePolicy()
+        self.link = FakeLink()
+        self.loop = ControlLoop(
+            LoopConfig(vehicle=VEHICLE, **config),  # type: ignore[arg-type]
+            camera=self.camera,
+            actuator=self.actuator,
+            policy=self.policy,
+            clock=self.clock,
+            link=self.link,
+        )
+
+    def tick(self, capture: bool = True):  # type: ignore[no-untyped-def]
+        if capture:
+            self.camera.capture()
+        report = self.loop.tick()
+        self.clock.advance_s(TICK_S)
+        return report
+
+
+def test_fallback_without_advice_then_advised_then_fallback_when_stale() -> None:
+    rig = Rig(max_age_s=0.5, fallback_throttle_scale=0.5)
+    report = rig.tick()
+    assert report.decision.mode is Mode.FALLBACK
+    assert report.decision.throttle == pytest.approx(0.4)  # 0.8 scaled by 0.5
+    assert rig.link.frames, "the first frame goes to the advisor at once"
+    rig.link.answer(rig.link.frames[0], Command.RIGHT)
+    report = rig.tick()
+    assert report.decision.mode is Mode.ADVISED
+    assert report.decision.command is Command.RIGHT
+    assert report.decision.steering == pytest.approx(0.5)
+    assert report.decision.throttle == pytest.approx(0.8)
+    assert report.instruction_age_s == pytest.approx(TICK_S, abs=1e-6)
+    rig.link.busy = True  # no more answers: the instruction goes stale
+    modes = [rig.tick().decision.mode for _ in range(20)]
+    assert modes[-1] is Mode.FALLBACK
+    assert rig.policy.calls[-1] is None
+
+
+def test_advise_rate_and_inflight_limits() -> None:
+    rig = Rig(advise_hz=10.0, inflight=1, max_age_s=0.5)
+    for _ in range(30):  # one second, nobody answers
+        rig.tick()
+    # One frame in flight; once it is older than max age it stops counting, so another goes.
+    assert 2 <= len(rig.link.frames) <= 3
+    rig = Rig(advise_hz=10.0, inflight=2, max_age_s=2.0)
+    answered = 0
+    for _ in range(30):
+        rig.tick()
+        for job in rig.link.frames[answered:]:
+            rig.link.answer(job)
+        answered = len(rig.link.frames)
+    sent = len(rig.link.frames)
+    assert 9 <= sent <= 11  # 10 Hz when answered
+    seqs = [job.seq for job in rig.link.frames]
+    assert seqs == sorted(set(seqs))
+
+
+def test_same_camera_frame_is_not_sent_twice() -> None:
+    rig = Rig(advise_hz=30.0, inflight=5)
+    rig.tick()
+    for _ in range(5):
+        rig.tick(capture=False)
+    assert len(rig.link.frames) == 1
+
+
+def test_busy_publisher_is_counted_and_nothing_registered() -> None:
+    rig = Rig()
+    rig.link.busy = True
+    rig.tick()
+    assert rig.loop.publisher_busy == 1
+    assert rig.loop.cache.unanswered() == 0
+
+
+def test_throttle_cap_and_limits() -> None:
+    config = LoopConfig(vehicle=VEHICLE, max_throttle=0.3, fallback_throttle_scale=0.5)
+    assert apply_limits(2.0, 5.0, mode=Mode.ADVISED, config=config) == (1.0, 0.3)
+    assert apply_limits(-2.0, 0.4, mode=Mode.FALLBACK, config=config) == (-1.0, 0.2)
+    assert apply_limits(0.5, 1.0, mode=Mode.STOPPED, config=config) == (0.0, 0.0)
+
+
+def test_telemetry_rate_and_content() -> None:
+    rig = Rig(telemetry_hz=5.0)
+    for _ in range(30):
+        rig.tick()
+    assert 5 <= len(rig.link.telemetry) <= 6
+    last = rig.link.telemetry[-1]
+    assert last.vehicle == VEHICLE and last.mode is Mode.FALLBACK
+    assert last.loop_hz == pytest.approx(30.0, rel=0.05)
+    assert last.command is Command.MIDDLE
+
+
+def test_stop_and_resume_controls() -> None:
+    rig = Rig()
+    rig.tick()
+    rig.link.controls.append(encode(Control(vehicle=VEHICLE, action=ControlAction.STOP)))
+    report = rig.tick()
+    assert report.decision.mode is Mode.STOPPED and rig.actuator.applied[-1] == (0.0, 0.0)
+    rig.link.controls.append(encode(Control(vehicle="car-2", action=ControlAction.RESUME)))
+    rig.link.controls.append(b"junk")
+    assert rig.tick().decision.mode is Mode.STOPPED
+    assert rig.loop.controls_rejected == 2
+    rig.link.controls.append(encode(Control(vehicle=VEHICLE, action=ControlAction.RESUME)))
+    assert rig.tick().decision.mode is Mode.FALLBACK
+
+
+def test_camera_stall_stops_and_recovery_resumes() -> None:
+    rig = Rig(watchdog=WatchdogConfig(camera_stall_s=0.2))
+    assert rig.tick(capture=False).decision.mode is Mode.STOPPED  # no frame yet
+    rig.tick()
+    modes = [rig.tick(capture=False).decision.mode for _ in range(10)]
+    assert modes[0] is Mode.FALLBACK and modes[-1] is Mode.STOPPED
+    assert rig.tick().decision.mode is Mode.FALLBACK
+
+
+def test_forged_flood_changes_nothing() -> None:
+    rig = Rig()
+    rig.tick()
+    job = rig.link.frames[0]
+    for seq in range(200):
+        rig.link.instructions.append(encode(instruction_for(seq + 100, job.t_capture_ns)))
+        rig.link.instructions.append(encode(instruction_for(job.seq, job.t_capture_ns + 1)))
+    assert rig.tick().decision.mode is Mode.FALLBACK
+    assert rig.loop.cache.rejected["unknown_frame"] == 400
+
+
+def test_run_paces_ticks_and_stops() -> None:
+    rig = Rig(rate_hz=100.0)
+    rig.camera.capture()
+    stop = threading.Event()
+    ran = rig.loop.run(stop, max_ticks=10)
+    assert ran == 10 and rig.loop.ticks == 10

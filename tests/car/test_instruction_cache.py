@@ -1,0 +1,224 @@
+"""The instruction cache: every acceptance rule, and properties over any interleaving of sends,
+replies (out of order, duplicated, forged, replayed), and clock advances."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+
+from phone_side.instruction_cache import InstructionCache
+from shared import Command, ManualClock, encode
+from tests.car.helpers import VEHICLE, instruction_for
+
+MAX_AGE_S = 1.0
+MS = 1_000_000
+
+
+def make_cache(clock: ManualClock, window_s: float | None = None) -> InstructionCache:
+    return InstructionCache(VEHICLE, clock, max_age_s=MAX_AGE_S, window_s=window_s)
+
+
+def test_accepts_an_answer_to_a_sent_frame() -> None:
+    clock = ManualClock(10 * MS)
+    cache = make_cache(clock)
+    cache.note_sent(1, clock.now_ns())
+    clock.advance_ns(100 * MS)
+    assert cache.offer(instruction_for(1, 10 * MS, Command.RIGHT))
+    held = cache.current()
+    assert held is not None and held.command is Command.RIGHT and held.frame_seq == 1
+    assert held.age_ns(clock.now_ns()) == 100 * MS
+
+
+@pytest.mark.parametrize(
+    ("instruction", "reason"),
+    [
+        (instruction_for(1, 0, vehicle="car-2"), "wrong_vehicle"),
+        (instruction_for(2, 0), "unknown_frame"),  # never sent
+        (instruction_for(1, 5), "unknown_frame"),  # right seq, forged capture time
+    ],
+)
+def test_rejects_and_counts_by_reason(instruction: object, reason: str) -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    cache.note_sent(1, 0)
+    assert not cache.offer(instruction)  # type: ignore[arg-type]
+    assert cache.rejected[reason] == 1
+    assert cache.current() is None
+
+
+def test_malformed_payloads_are_counted_not_raised() -> None:
+    cache = make_cache(ManualClock())
+    for payload in (b"", b"\xc1", b"not msgpack at all", encode(instruction_for(1, 0))[:-3]):
+        assert not cache.offer_payload(payload)
+    assert cache.rejected["malformed"] == 4
+
+
+def test_most_recent_wins_by_frame_not_by_arrival() -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    for seq in (1, 2, 3):
+        cache.note_sent(seq, clock.now_ns())
+        clock.advance_ns(30 * MS)
+    assert cache.offer(instruction_for(3, 60 * MS, Command.RIGHT))
+    assert not cache.offer(instruction_for(1, 0, Command.LEFT))  # late answer to an older frame
+    assert not cache.offer(
+        instruction_for(3, 60 * MS, Command.LEFT)
+    )  # duplicate of the frame in use
+    assert cache.rejected["older_frame"] == 2
+    held = cache.current()
+    assert held is not None and held.command is Command.RIGHT
+
+
+def test_stale_instruction_is_never_used() -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    cache.note_sent(1, 0)
+    assert cache.offer(instruction_for(1, 0))
+    clock.advance_ns(1000 * MS)
+    assert cache.current() is not None  # exactly max age: still usable
+    clock.advance_ns(1)
+    assert cache.current() is None
+
+
+def test_replay_after_the_window_is_unknown() -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    cache.note_sent(1, 0)
+    clock.advance_s(MAX_AGE_S + 0.001)
+    assert not cache.offer(instruction_for(1, 0))
+    assert cache.rejected["unknown_frame"] == 1
+
+
+def test_nil_command_refreshes_liveness_only() -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    cache.note_sent(1, 0)
+    cache.note_sent(2, 10 * MS)
+    assert cache.offer(instruction_for(1, 0, Command.LEFT))
+    clock.advance_ns(50 * MS)
+    assert cache.offer(instruction_for(2, 10 * MS, None))
+    assert cache.last_answer_ns == 50 * MS
+    held = cache.current()
+    assert held is not None and held.command is Command.LEFT and held.frame_seq == 1
+
+
+def test_answers_free_inflight_slots_and_old_frames_stop_counting() -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    cache.note_sent(1, 0)
+    cache.note_sent(2, 0)
+    assert cache.unanswered() == 2
+    cache.offer(instruction_for(2, 0))
+    assert cache.unanswered() == 1
+    cache.offer(instruction_for(1, 0))  # rejected as older, but it still answers frame 1
+    assert cache.unanswered() == 0
+    cache.note_sent(3, clock.now_ns())
+    clock.advance_s(MAX_AGE_S + 0.001)  # a dead advisor must not block sending forever
+    assert cache.unanswered() == 0
+
+
+def test_an_evaluation_can_hold_an_answer_for_injected_latency() -> None:
+    """The eval keeps an answer until t_capture + latency on its clock, then offers it."""
+    clock = ManualClock()
+    cache = make_cache(clock)
+    latency_ns = 700 * MS
+    cache.note_sent(1, 0)
+    answer = instruction_for(1, 0, Command.RIGHT)  # arrived at once, held by the eval
+    clock.advance_ns(latency_ns)
+    assert cache.offer(answer)
+    held = cache.current()
+    assert held is not None and held.age_ns(clock.now_ns()) == latency_ns
+
+
+def test_clear_forgets_the_episode() -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    cache.note_sent(1, 0)
+    cache.offer(instruction_for(1, 0))
+    cache.clear()
+    assert cache.current() is None
+    assert not cache.offer(instruction_for(1, 0))
+
+
+commands = st.sampled_from([Command.LEFT, Command.MIDDLE, Command.RIGHT, None])
+
+
+class CacheMachine(RuleBasedStateMachine):
+    """A model written straight from the issue's rules, run against the cache."""
+
+    @initialize(window_extra_s=st.sampled_from([0.0, 0.5]))
+    def setup(self, window_extra_s: float) -> None:
+        self.clock = ManualClock(1_000 * MS)
+        self.window_ns = round((MAX_AGE_S + window_extra_s) * 1e9)
+        self.cache = make_cache(self.clock, window_s=MAX_AGE_S + window_extra_s)
+        self.sent: list[tuple[int, int]] = []
+        self.seq = 0
+        self.in_use: tuple[int, int, Command] | None = None  # newest accepted commanded frame
+
+    def _known(self, seq: int, t_capture_ns: int) -> bool:
+        recent = self.clock.now_ns() - t_capture_ns <= self.window_ns
+        return (seq, t_capture_ns) in self.sent and recent
+
+    def _offer_and_check(self, seq: int, t_ns: int, command: Command | None, vehicle: str) -> None:
+        expect = (
+            vehicle == VEHICLE
+            and self._known(seq, t_ns)
+            and (self.in_use is None or seq > self.in_use[0])
+        )
+        accepted = self.cache.offer(instruction_for(seq, t_ns, command, vehicle))
+        assert accepted == expect
+        if accepted and command is not None:
+            self.in_use = (seq, t_ns, command)
+
+    @rule()
+    def send(self) -> None:
+        self.seq += 1
+        self.sent.append((self.seq, self.clock.now_ns()))
+        self.cache.note_sent(self.seq, self.clock.now_ns())
+
+    @rule(delta_ms=st.integers(0, 700))
+    def advance(self, delta_ms: int) -> None:
+        self.clock.advance_ns(delta_ms * MS)
+
+    @precondition(lambda self: self.sent)
+    @rule(data=st.data(), command=commands)
+    def reply(self, data: st.DataObject, command: Command | None) -> None:
+        """An answer to any frame ever sent: in order, out of order, duplicated, or replayed."""
+        seq, t_ns = data.draw(st.sampled_from(self.sent))
+        self._offer_and_check(seq, t_ns, command, VEHICLE)
+
+    @precondition(lambda self: self.sent)
+    @rule(data=st.data(), command=commands)
+    def reply_for_another_vehicle(self, data: st.DataObject, command: Command | None) -> None:
+        seq, t_ns = data.draw(st.sampled_from(self.sent))
+        self._offer_and_check(seq, t_ns, command, "car-2")
+
+    @rule(seq=st.integers(0, 40), t_offset_ms=st.integers(-3000, 10), command=commands)
+    def forged(self, seq: int, t_offset_ms: int, command: Command | None) -> None:
+        t_ns = max(0, self.clock.now_ns() + t_offset_ms * MS)
+        self._offer_and_check(seq, t_ns, command, VEHICLE)
+
+    @rule(payload=st.binary(max_size=40))
+    def garbage(self, payload: bytes) -> None:
+        before = self.cache.rejected["malformed"]
+        assert not self.cache.offer_payload(payload)
+        assert self.cache.rejected["malformed"] == before + 1
+
+    @invariant()
+    def command_in_use_answers_the_newest_accepted_frame_and_is_fresh(self) -> None:
+        held = self.cache.current()
+        fresh = self.in_use is not None and (
+            self.clock.now_ns() - self.in_use[1] <= round(MAX_AGE_S * 1e9)
+        )
+        if not fresh:
+            assert held is None
+            return
+        assert self.in_use is not None and held is not None
+        assert (held.frame_seq, held.t_capture_ns, held.command) == self.in_use
+        assert held.age_ns(self.clock.now_ns()) <= round(MAX_AGE_S * 1e9)
+
+
+CacheMachine.TestCase.settings = settings(max_examples=300, stateful_step_count=40, deadline=None)
+test_cache_properties = CacheMachine.TestCase
