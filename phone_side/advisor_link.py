@@ -44,6 +44,20 @@ def encode_jpeg(image_rgb: np.ndarray, quality: int) -> bytes:
     return buf.tobytes()
 
 
+def frame_message(vehicle: str, job: FrameJob, jpeg_quality: int) -> Frame:
+    """The wire Frame for `job`: its image as JPEG, its sequence and capture time."""
+    height, width = job.image_rgb.shape[:2]
+    return Frame(
+        vehicle=vehicle,
+        seq=job.seq,
+        t_capture_ns=job.t_capture_ns,
+        width=width,
+        height=height,
+        image=encode_jpeg(job.image_rgb, jpeg_quality),
+        meta=job.meta,
+    )
+
+
 class ZenohLink:
     """Publishes on `<prefix>/<vehicle>/frame|telemetry`, polls `instruction` and `control`,
     and holds the liveliness token `<prefix>/@vehicle/<vehicle>` while open."""
@@ -153,22 +167,11 @@ class ZenohLink:
 
     def _publish_frame(self, job: FrameJob) -> None:
         try:
-            jpeg = encode_jpeg(job.image_rgb, self.jpeg_quality)
+            frame = frame_message(self.vehicle, job, self.jpeg_quality)
         except (ValueError, cv2.error) as err:
             self.encode_failures += 1
             log.warning("frame %d not sent: %s", job.seq, err)
             return
-        height, width = job.image_rgb.shape[:2]
-        try:
-            frame = Frame(
-                vehicle=self.vehicle,
-                seq=job.seq,
-                t_capture_ns=job.t_capture_ns,
-                width=width,
-                height=height,
-                image=jpeg,
-                meta=job.meta,
-            )
         except ProtocolError as err:  # e.g. metadata the wire refuses: counted, logged once
             if self.invalid_frames == 0:
                 log.error("frame %d not sent: %s", job.seq, err)
