@@ -1,0 +1,184 @@
+"""The HTTP face: health, readiness, metrics, status, advice without zenoh, a live dashboard.
+
+Runs on the server's own event loop (uvicorn inside the process), so handlers read the
+server's state directly. With a token set, /v1/* and the dashboard need it, as an
+`Authorization: Bearer` header or, for the browser page and its event stream (EventSource
+cannot send headers), a `token` query parameter. /healthz and /metrics stay open.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import json
+import time
+from collections.abc import AsyncIterator
+from importlib import resources
+from typing import TYPE_CHECKING, Any
+
+from fastapi import FastAPI, HTTPException, Query, Request, Response
+from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse, StreamingResponse
+
+from advisor_server.imaging import InvalidImage
+from advisor_server.metrics import Gauge, Labels, render
+from shared import MAX_IMAGE_BYTES, is_valid_id
+
+if TYPE_CHECKING:
+    from advisor_server.service import AdvisorServer
+
+EVENT_PERIOD_S = 0.25  # the dashboard's update rate, whatever the frame rate
+HEARTBEAT_S = 10.0
+
+
+def create_app(server: AdvisorServer) -> FastAPI:
+    app = FastAPI(title="codriver advisor", docs_url=None, redoc_url=None, openapi_url=None)
+    token = server.config.token
+
+    def authorize(request: Request) -> None:
+        if token is None:
+            return
+        header = request.headers.get("authorization", "")
+        given = header[7:] if header.lower().startswith("bearer ") else ""
+        given = given or request.query_params.get("token", "")
+        if not hmac.compare_digest(given.encode(), token.encode()):
+            server.stats.http_unauthorized.inc(path=request.url.path.split("/")[1] or "root")
+            raise HTTPException(401, "a valid bearer token is required")
+
+    @app.get("/healthz")
+    async def healthz() -> dict[str, Any]:
+        return {"ok": True, "server": server.config.server_id}
+
+    @app.get("/readyz")
+    async def readyz() -> JSONResponse:
+        ready = await server.backend.ready()
+        return JSONResponse({"ready": ready, "backend": server.backend.name}, 200 if ready else 503)
+
+    @app.get("/metrics")
+    async def metrics() -> PlainTextResponse:
+        body = render([*server.stats.metrics(), *_gauges(server)])
+        return PlainTextResponse(body, media_type="text/plain; version=0.0.4; charset=utf-8")
+
+    @app.get("/v1/status")
+    async def status(request: Request) -> dict[str, Any]:
+        authorize(request)
+        return server.status()
+
+    @app.post("/v1/advise")
+    async def advise(
+        request: Request,
+        vehicle: str = Query("http"),
+        seq: int = Query(0, ge=0, le=2**63 - 1),
+        t_capture_ns: int = Query(0, ge=0, le=2**63 - 1),
+    ) -> dict[str, Any]:
+        """Body: one JPEG (Content-Type image/jpeg). Returns the Instruction as JSON."""
+        authorize(request)
+        t_recv_ns = time.monotonic_ns()
+        if not is_valid_id(vehicle):
+            raise HTTPException(422, "vehicle must be 1-64 characters of [A-Za-z0-9_-]")
+        body = await request.body()
+        if not body:
+            raise HTTPException(400, "the body must be a JPEG image")
+        if len(body) > MAX_IMAGE_BYTES:
+            raise HTTPException(413, f"the image is over {MAX_IMAGE_BYTES} bytes")
+        if not server.scheduler.try_acquire():
+            raise HTTPException(
+                503, "the advisor is at its concurrency limit", {"Retry-After": "1"}
+            )
+        try:
+            advice = await server.advise_direct(body)
+        except InvalidImage as err:
+            server.stats.frames_dropped.inc(reason=err.reason)
+            raise HTTPException(400, str(err)) from None
+        finally:
+            server.scheduler.release()
+        instruction = server.direct_instruction(vehicle, seq, t_capture_ns, t_recv_ns, advice)
+        return instruction.to_map()
+
+    @app.get("/v1/vehicles/{vehicle}/frame.jpg")
+    async def frame(request: Request, vehicle: str) -> Response:
+        authorize(request)
+        jpeg = server.vehicles.frame_jpeg(vehicle)
+        if jpeg is None:
+            raise HTTPException(404, "no frame from that vehicle")
+        return Response(jpeg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+
+    @app.get("/v1/events")
+    async def events(request: Request) -> StreamingResponse:
+        authorize(request)
+        return StreamingResponse(
+            _event_stream(server, request),
+            media_type="text/event-stream",
+            headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
+        )
+
+    @app.get("/")
+    async def dashboard(request: Request) -> HTMLResponse:
+        authorize(request)
+        return HTMLResponse(_static("dashboard.html"))
+
+    @app.get("/dashboard.js")
+    async def dashboard_js() -> Response:
+        return Response(_static("dashboard.js"), media_type="text/javascript")
+
+    return app
+
+
+def _static(name: str) -> str:
+    return resources.files("advisor_server").joinpath("static", name).read_text("utf-8")
+
+
+async def _event_stream(server: AdvisorServer, request: Request) -> AsyncIterator[str]:
+    """Server-sent events: the vehicles that changed, at most every EVENT_PERIOD_S."""
+    seen_version = 0
+    last_sent = time.monotonic()
+    while not server.stopping and not await request.is_disconnected():
+        if server.vehicles.version != seen_version:
+            changed = server.vehicles.describe(time.monotonic_ns(), seen_version)
+            seen_version = server.vehicles.version
+            payload = {"vehicles": changed, "summary": _summary(server)}
+            yield f"event: update\ndata: {json.dumps(payload, default=_jsonable)}\n\n"
+            last_sent = time.monotonic()
+        elif time.monotonic() - last_sent > HEARTBEAT_S:
+            yield ": heartbeat\n\n"
+            last_sent = time.monotonic()
+        await asyncio.sleep(EVENT_PERIOD_S)
+
+
+def _summary(server: AdvisorServer) -> dict[str, Any]:
+    return {
+        "backend": server.backend.name,
+        "model": server.backend.model,
+        "inflight": server.scheduler.active,
+        "dropped": server.stats.frames_dropped.by_label("reason"),
+    }
+
+
+def _jsonable(value: object) -> object:
+    if isinstance(value, bytes):
+        return None  # images go through /frame.jpg, never inside an event
+    raise TypeError(f"cannot send {type(value).__name__} to the dashboard")
+
+
+def _gauges(server: AdvisorServer) -> list[Gauge]:
+    def inflight() -> list[tuple[Labels, float]]:
+        return [((), float(server.scheduler.active))]
+
+    def pending() -> list[tuple[Labels, float]]:
+        return [((), float(server.slots.pending()))]
+
+    def last_seen() -> list[tuple[Labels, float]]:
+        now_ns = time.monotonic_ns()
+        return [
+            ((("vehicle", vehicle),), (now_ns - counts.last_recv_ns) / 1e9)
+            for vehicle, counts in sorted(server.slots.counts().items())
+        ]
+
+    return [
+        Gauge("codriver_advisor_inflight", "Backend requests running now.", inflight),
+        Gauge("codriver_advisor_pending_frames", "Vehicles with a frame waiting.", pending),
+        Gauge(
+            "codriver_advisor_vehicle_last_seen_seconds",
+            "Seconds since each vehicle's last frame.",
+            last_seen,
+        ),
+    ]

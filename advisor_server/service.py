@@ -1,0 +1,377 @@
+"""AdvisorServer: frames in over zenoh, a backend judges them, instructions out; HTTP beside.
+
+Everything but zenoh's callbacks runs on one asyncio loop in a thread of its own, so the
+server works the same as a library (tests, the bench) and under the CLI. The loop's shape is
+openpilot's: the intake hands frames off, `_judge` computes, `_publish` writes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+from typing import Any
+
+import zenoh
+
+from advisor_server.backends import Advice, AdviceRequest, Backend, BackendError, make_backend
+from advisor_server.backends.base import WorkerThreads
+from advisor_server.config import ServerConfig
+from advisor_server.imaging import InvalidImage, decode_jpeg
+from advisor_server.intake import LatestSlots, OncePerInterval, RawFrame, frame_callback
+from advisor_server.prompts import load_prompt
+from advisor_server.scheduler import Scheduler
+from advisor_server.stats import ServerStats
+from advisor_server.vehicles import Vehicles
+from shared import (
+    MAX_REASONING_CHARS,
+    Frame,
+    Instruction,
+    ProtocolError,
+    decode_as,
+    encode,
+    open_session,
+)
+
+log = logging.getLogger(__name__)
+
+START_TIMEOUT_S = 600.0  # a local model may take minutes to load
+STOP_GRACE_S = 2.0
+HOUSEKEEPING_S = 5.0
+
+
+class AdvisorServer:
+    """The advisor service. `with AdvisorServer(config) as server: ...` or start()/stop().
+
+    `backend` overrides the one the config names (tests and the bench inject fakes);
+    `session` reuses an open zenoh session instead of opening one from `config.session` (the
+    caller then closes it).
+    """
+
+    def __init__(
+        self,
+        config: ServerConfig,
+        backend: Backend | None = None,
+        session: zenoh.Session | None = None,
+    ) -> None:
+        self.config = config
+        self.prompt = load_prompt(config.prompt, config.context)
+        self.backend = backend if backend is not None else make_backend(config)
+        self.stats = ServerStats()
+        self.vehicles = Vehicles()
+        self.keys = config.keys
+        self.t_start_ns = time.monotonic_ns()
+        self._given_session = session
+        self._session_cm: contextlib.AbstractContextManager[zenoh.Session] | None = None
+        self._session: zenoh.Session | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._started = threading.Event()
+        self._start_error: BaseException | None = None
+        self._stop: asyncio.Event | None = None
+        self._warn = OncePerInterval()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._decoders = WorkerThreads(max(1, min(config.max_concurrency, 4)), "jpeg")
+        self.slots = LatestSlots(self._wake_from_zenoh, config.max_vehicles)
+        self.scheduler = Scheduler(
+            self.slots,
+            self._judge_frame,
+            max_inflight=config.max_inflight,
+            max_concurrency=config.max_concurrency,
+        )
+        self.http_address: tuple[str, int] | None = None
+        self._http: Any = None  # uvicorn.Server, imported only when HTTP is on
+
+    # ---- lifetime ---------------------------------------------------------------------------
+
+    def __enter__(self) -> AdvisorServer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        """Open zenoh, start the backend and HTTP; returns when the server answers frames."""
+        if self._given_session is None:
+            self._session_cm = open_session(self.config.session)
+            self._session = self._session_cm.__enter__()
+        else:
+            self._session = self._given_session
+        self._thread = threading.Thread(target=self._run_loop, name="advisor-loop", daemon=True)
+        self._thread.start()
+        if not self._started.wait(START_TIMEOUT_S):
+            self._start_error = TimeoutError(f"server not ready after {START_TIMEOUT_S:g} s")
+        if self._start_error is not None:
+            self.stop()
+            raise self._start_error
+
+    def stop(self) -> None:
+        """Stop taking frames, finish or cancel running jobs, close everything. Idempotent."""
+        loop, stop = self._loop, self._stop
+        if loop is not None and stop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the loop ended on its own meanwhile
+                loop.call_soon_threadsafe(stop.set)
+        if self._thread is not None:
+            self._thread.join(timeout=STOP_GRACE_S + 10.0)
+            self._thread = None
+        if self._session_cm is not None:
+            self._session_cm.__exit__(None, None, None)
+            self._session_cm = None
+        self._session = None
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop is not None and self._stop.is_set()
+
+    @property
+    def http_url(self) -> str | None:
+        if self.http_address is None:
+            return None
+        host, port = self.http_address
+        return f"http://{host}:{port}"
+
+    # ---- the loop ---------------------------------------------------------------------------
+
+    def _run_loop(self) -> None:
+        try:
+            asyncio.run(self._main())
+        except BaseException as err:  # report start-up failures to start()'s caller
+            if not self._started.is_set():
+                self._start_error = err
+                self._started.set()
+            else:
+                log.exception("advisor loop ended with an error")
+
+    async def _main(self) -> None:
+        assert self._session is not None
+        session = self._session
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        async with contextlib.AsyncExitStack() as cleanup:
+            cleanup.callback(self._decoders.close)
+            await self.backend.start()
+            cleanup.push_async_callback(self.backend.close)
+            cleanup.callback(self._undeclare_publishers)
+            token = session.liveliness().declare_token(
+                self.keys.advisor_token(self.config.server_id)
+            )
+            cleanup.callback(token.undeclare)
+            if self.config.http is not None:
+                http_task = await self._start_http()
+                cleanup.push_async_callback(self._stop_http, http_task)
+            cleanup.push_async_callback(self.scheduler.close, STOP_GRACE_S)
+            callback = frame_callback(
+                self.keys, self.slots, self.stats.frames_received.inc, self._dropped
+            )
+            subscriber = session.declare_subscriber(self.keys.all_of("frame"), callback)
+            cleanup.callback(subscriber.undeclare)
+            housekeeping = asyncio.create_task(self._housekeeping())
+            cleanup.callback(housekeeping.cancel)
+            self._started.set()
+            await self._stop.wait()
+
+    async def _stop_http(self, task: asyncio.Task[None]) -> None:
+        self._http.should_exit = True
+        await asyncio.wait({task}, timeout=STOP_GRACE_S + 1.0)
+
+    def _undeclare_publishers(self) -> None:
+        for publisher in self._publishers.values():
+            publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks types
+        self._publishers.clear()
+
+    async def _start_http(self) -> asyncio.Task[None]:
+        import uvicorn
+
+        from advisor_server.http_app import create_app
+
+        assert self.config.http is not None
+        host, port = self.config.http
+        uv_config = uvicorn.Config(
+            create_app(self),
+            host=host,
+            port=port,
+            log_level="warning",
+            access_log=False,
+            timeout_graceful_shutdown=1,
+            lifespan="off",
+        )
+        self._http = uvicorn.Server(uv_config)
+        task = asyncio.create_task(self._http.serve())
+        while not self._http.started:
+            if task.done():  # uvicorn logs why (port in use, ...) and exits
+                raise OSError(f"cannot serve HTTP on {host}:{port}")
+            await asyncio.sleep(0.01)
+        sockname = self._http.servers[0].sockets[0].getsockname()
+        self.http_address = (host, int(sockname[1]))
+        return task
+
+    async def _housekeeping(self) -> None:
+        """Forget vehicles silent for `vehicle_idle_s`, so their state does not pile up."""
+        while True:
+            await asyncio.sleep(HOUSEKEEPING_S)
+            cutoff = time.monotonic_ns() - int(self.config.vehicle_idle_s * 1e9)
+            idle = self.slots.forget_idle(cutoff)
+            self.vehicles.forget(idle)
+            self.scheduler.forget(idle)
+            for vehicle in idle:
+                publisher = self._publishers.pop(vehicle, None)
+                if publisher is not None:
+                    publisher.undeclare()  # type: ignore[no-untyped-call]
+
+    # ---- intake -----------------------------------------------------------------------------
+
+    def _wake_from_zenoh(self) -> None:
+        """On a zenoh thread: ask the loop to look at the slots (once per batch of frames)."""
+        loop = self._loop
+        if loop is not None:
+            with contextlib.suppress(RuntimeError):  # loop closing: the frame is moot
+                loop.call_soon_threadsafe(self.scheduler.wake)
+
+    def _dropped(self, reason: str, detail: str) -> None:
+        """A frame not answered; any thread. Superseded is normal, the rest is logged."""
+        self.stats.frames_dropped.inc(reason=reason)
+        if reason != "superseded":
+            self._warn.warn(reason, f"dropped a frame ({reason}): {detail}")
+
+    # ---- judging one frame ------------------------------------------------------------------
+
+    async def _judge_frame(self, raw: RawFrame, own_wait_ns: int) -> None:
+        try:
+            frame = decode_as(raw.payload, Frame)
+        except ProtocolError as err:
+            self._dropped(err.reason, f"from {raw.vehicle}: {err}")
+            return
+        if frame.vehicle != raw.vehicle:
+            self._dropped("vehicle_mismatch", f"{frame.vehicle!r} on {raw.vehicle!r}'s key")
+            return
+        try:
+            rgb = await self._decoders.run(
+                lambda: decode_jpeg(frame.image, frame.width, frame.height)
+            )
+        except InvalidImage as err:
+            self._dropped(err.reason, f"from {raw.vehicle} seq {frame.seq}: {err}")
+            return
+        self.vehicles.frame_seen(frame)
+        request = AdviceRequest(frame.image, rgb, self.prompt, frame.meta)
+        t_model_ns = time.monotonic_ns()
+        task = asyncio.create_task(self.backend.advise(request))
+        done, _ = await asyncio.wait({task}, timeout=self.config.timeout_s)
+        model_ns = time.monotonic_ns() - t_model_ns
+        if task in done:
+            advice = self._advice_of(task)
+        else:
+            self.stats.backend_errors.inc(reason="timeout")
+            advice = Advice(None, f"no answer within {self.config.timeout_s:g} s", "timeout")
+        instruction = self._instruction(frame.vehicle, frame.seq, frame.t_capture_ns, raw, advice)
+        self._publish(instruction)
+        self.vehicles.answered(instruction, model_ns / 1e6)
+        self.stats.record_timing(
+            instruction.t_server_done_ns - raw.t_recv_ns, model_ns, own_wait_ns
+        )
+        if task not in done:
+            task.cancel()  # the global slot stays taken until the work really stops
+            await asyncio.wait({task})
+
+    async def advise_direct(self, jpeg: bytes) -> Advice:
+        """Judge one image outside zenoh (POST /v1/advise); the caller holds a global slot.
+
+        Raises InvalidImage for an image that does not decode.
+        """
+        rgb = await self._decoders.run(lambda: decode_jpeg(jpeg))
+        task = asyncio.create_task(self.backend.advise(AdviceRequest(jpeg, rgb, self.prompt)))
+        done, _ = await asyncio.wait({task}, timeout=self.config.timeout_s)
+        if task in done:
+            return self._advice_of(task)
+        self.stats.backend_errors.inc(reason="timeout")
+        task.cancel()
+        await asyncio.wait({task})
+        return Advice(None, f"no answer within {self.config.timeout_s:g} s", "timeout")
+
+    def _advice_of(self, task: asyncio.Task[Advice]) -> Advice:
+        try:
+            return task.result()
+        except BackendError as err:
+            self.stats.backend_errors.inc(reason=err.reason)
+            self._warn.warn(f"backend:{err.reason}", f"backend error: {err}")
+            return Advice(None, f"backend error: {err}", err.reason)
+        except Exception as err:
+            # The one broad catch: a backend bug (CUDA out of memory, a library's own error
+            # type) must cost one answer, not the server. Counted under its type's name.
+            reason = "exception_" + type(err).__name__
+            self.stats.backend_errors.inc(reason=reason)
+            self._warn.warn(reason, f"backend raised {type(err).__name__}: {err}")
+            return Advice(None, f"backend error: {type(err).__name__}", reason)
+
+    def _instruction(
+        self, vehicle: str, seq: int, t_capture_ns: int, raw: RawFrame | None, advice: Advice
+    ) -> Instruction:
+        t_done_ns = time.monotonic_ns()
+        reasoning = advice.text
+        if advice.command is None:
+            reasoning = f"[no command: {advice.reason}] {advice.text}".rstrip()
+            self.stats.no_command.inc(reason=advice.reason or "unknown")
+        self.stats.instructions.inc(command=advice.command.value if advice.command else "none")
+        return Instruction(
+            vehicle=vehicle,
+            frame_seq=seq,
+            t_capture_ns=t_capture_ns,
+            command=advice.command,
+            confidence=advice.confidence,
+            backend=self.backend.name,
+            model=self.backend.model,
+            server=self.config.server_id,
+            t_server_recv_ns=raw.t_recv_ns if raw is not None else t_done_ns,
+            t_server_done_ns=t_done_ns,
+            reasoning=_bounded(reasoning),
+        )
+
+    def direct_instruction(
+        self, vehicle: str, seq: int, t_capture_ns: int, t_recv_ns: int, advice: Advice
+    ) -> Instruction:
+        """The Instruction for an HTTP request, timed from `t_recv_ns`."""
+        raw = RawFrame(vehicle, b"", t_recv_ns)
+        return self._instruction(vehicle, seq, t_capture_ns, raw, advice)
+
+    def _publish(self, instruction: Instruction) -> None:
+        assert self._session is not None
+        publisher = self._publishers.get(instruction.vehicle)
+        if publisher is None:
+            publisher = self._session.declare_publisher(self.keys.instruction(instruction.vehicle))
+            self._publishers[instruction.vehicle] = publisher
+        publisher.put(encode(instruction))
+
+    # ---- views ------------------------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        """The /v1/status document."""
+        now_ns = time.monotonic_ns()
+        counts = self.slots.counts()
+        vehicles = self.vehicles.describe(now_ns)
+        for view in vehicles:
+            count = counts.get(view["vehicle"])
+            view["frames_received"] = count.received if count else 0
+            view["frames_superseded"] = count.superseded if count else 0
+            view["last_seen_age_s"] = (
+                round((now_ns - count.last_recv_ns) / 1e9, 3) if count else None
+            )
+            view["inflight"] = self.scheduler.inflight(view["vehicle"])
+            del view["latency_ms"]
+        return {
+            "server": self.config.server_id,
+            "backend": {"name": self.backend.name, "model": self.backend.model},
+            "uptime_s": round((now_ns - self.t_start_ns) / 1e9, 3),
+            "inflight": self.scheduler.active,
+            "pending_frames": self.slots.pending(),
+            "frames_dropped": self.stats.frames_dropped.by_label("reason"),
+            "instructions": self.stats.instructions.by_label("command"),
+            "vehicles": vehicles,
+        }
+
+
+def _bounded(text: str) -> str:
+    if len(text) <= MAX_REASONING_CHARS:
+        return text
+    return text[: MAX_REASONING_CHARS - 1] + "…"

@@ -1,0 +1,96 @@
+"""How often the vision backend agrees with the simulator's oracle.
+
+Drives the expert (following the oracle) through each scenario, samples frames, JPEG-encodes
+them as the car would, and runs the vision analysis. Frames are scored in two groups:
+`decide` (the next blocking group's near edge is 0.3-3.0 m ahead: LEFT or RIGHT matters) and
+`middle` (no blocking group within the oracle's look-ahead). `--json` adds one JSON line.
+
+    python bench/vision_agreement.py [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from advisor_server.freespace import analyse
+from advisor_server.imaging import decode_jpeg, encode_jpeg
+from phone_side.sim import Expert, HallwaySim, load_scenario
+from phone_side.sim import oracle as sim_oracle
+
+DECIDE_M = (0.3, 3.0)
+
+
+def samples(scenario: str, seed: int, every: int) -> Any:
+    """(category, oracle command, RGB as the server decodes it) along one expert drive."""
+    with HallwaySim(load_scenario(scenario), seed=seed, width=320, height=160) as sim:
+        sim.reset()
+        expert = Expert(sim, "oracle")
+        step = 0
+        while True:
+            steering, throttle, _ = expert.act()
+            result = sim.step(steering, throttle)
+            step += 1
+            if result.done:
+                return
+            if step % every:
+                continue
+            x_m = sim.pose[0]
+            group = sim_oracle.next_group(sim.groups, x_m, sim.car)
+            ahead_m = math.nan if group is None else group.x_min_m - (x_m + sim.car.half_length_m)
+            if group is None:
+                category = "middle"
+            elif DECIDE_M[0] <= ahead_m <= DECIDE_M[1]:
+                category = "decide"
+            else:
+                continue
+            rgb = decode_jpeg(encode_jpeg(result.image, quality=85))
+            yield category, sim.oracle_command(), rgb
+
+
+def measure(scenarios: list[str], seeds: int, every: int) -> dict[str, Any]:
+    counts: dict[tuple[str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
+    for scenario in scenarios:
+        for seed in range(seeds):
+            for category, truth, rgb in samples(scenario, seed, every):
+                cell = counts[(scenario, category)]
+                cell[0] += analyse(rgb).command is truth
+                cell[1] += 1
+    rows = [
+        {"scenario": s, "frames": c, "category": k, "agree": a, "rate": round(a / c, 3)}
+        for (s, k), (a, c) in sorted(counts.items())
+    ]
+    totals = {}
+    for category in ("decide", "middle"):
+        agree = sum(r["agree"] for r in rows if r["category"] == category)
+        frames = sum(r["frames"] for r in rows if r["category"] == category)
+        totals[category] = round(agree / frames, 3) if frames else None
+    return {"rows": rows, "totals": totals, "seeds": seeds, "every": every}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenarios", default="S010,S110,S011,zigzag")
+    parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument("--every", type=int, default=3, help="sample every Nth control step")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    result = measure(args.scenarios.split(","), args.seeds, args.every)
+    print(f"{'scenario':>18} {'category':>8} {'frames':>6} {'agree':>6}")
+    for row in result["rows"]:
+        print(f"{row['scenario']:>18} {row['category']:>8} {row['frames']:>6} {row['rate']:>6.3f}")
+    print(f"all: decide {result['totals']['decide']}, middle {result['totals']['middle']}")
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

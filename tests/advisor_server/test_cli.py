@@ -1,0 +1,133 @@
+"""`codriver-server`: flags, config file and env merge; the ready line; clean SIGTERM exit."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from advisor_server.cli import config_from_args
+from advisor_server.prompts import COT, NAIVE, load_prompt
+from shared import ConfigError
+from tests.conftest import free_tcp_port
+
+
+def test_defaults_flags_and_http_off() -> None:
+    config, level = config_from_args(["--listen", "tcp/127.0.0.1:7447"])
+    assert config.backend == "vision" and config.http == ("127.0.0.1", 8000)
+    assert config.session.listen == ("tcp/127.0.0.1:7447",) and config.session.mode == "peer"
+    assert level == "INFO"
+    config, _ = config_from_args(["--http", "off", "--backend", "oracle", "--max-inflight", "2"])
+    assert config.http is None and config.backend == "oracle" and config.max_inflight == 2
+
+
+def test_config_file_then_flags_win(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "advisor.json"
+    path.write_text(
+        json.dumps(
+            {
+                "backend": "openai",
+                "base-url": "http://127.0.0.1:9000/v1",
+                "model": "qwen2-vl",
+                "constrain": "choice",
+                "timeout": 4,
+                "listen": ["tcp/127.0.0.1:7000"],
+                "max_concurrency": 3,
+            }
+        )
+    )
+    monkeypatch.setenv("CODRIVER_TOKEN", "from-the-env")
+    config, _ = config_from_args(["--config", str(path), "--max-concurrency", "5"])
+    assert (config.backend, config.openai.model, config.openai.constrain) == (
+        "openai", "qwen2-vl", "choice",
+    )  # fmt: skip
+    assert config.openai.base_url == "http://127.0.0.1:9000/v1" and config.timeout_s == 4
+    assert config.max_concurrency == 5  # the flag beats the file
+    assert config.session.listen == ("tcp/127.0.0.1:7000",)
+    assert config.token == "from-the-env"
+    toml = tmp_path / "advisor.toml"
+    toml.write_text('backend = "oracle"\nhttp = "off"\n')
+    config, _ = config_from_args(["--config", str(toml), "--token", "from-the-flag"])
+    assert config.backend == "oracle" and config.http is None and config.token == "from-the-flag"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--http", "nonsense"],
+        ["--max-inflight", "0"],
+        ["--server-id", "bad/id"],
+        ["--backend", "transformers"],  # needs --model-dir
+        ["--token", "short"],
+        ["--prompt", "/no/such/prompt.txt"],
+    ],
+)
+def test_bad_settings_are_config_errors(argv: list[str]) -> None:
+    with pytest.raises(ConfigError):
+        config, _ = config_from_args(argv)
+        load_prompt(config.prompt, config.context)
+
+
+def test_unknown_file_setting(tmp_path: Path) -> None:
+    path = tmp_path / "bad.json"
+    path.write_text('{"backnd": "vision"}')
+    with pytest.raises(ConfigError, match="backnd"):
+        config_from_args(["--config", str(path)])
+
+
+def test_prompts(tmp_path: Path) -> None:
+    assert load_prompt("naive", "x") == NAIVE.replace("$options", "LEFT, MIDDLE, or RIGHT")
+    cot = load_prompt("cot", "A toy car drives through a hallway that might have obstacles.")
+    assert cot.startswith("A toy car drives through a hallway") and "5. Output" in cot
+    context = "A toy car drives through a hallway that might have obstacles."
+    assert cot == COT.replace("$context", context).replace("$options", "LEFT, MIDDLE, or RIGHT")
+    template = tmp_path / "prompt.txt"
+    template.write_text("$context Answer $options only. Costs $$0.")
+    assert (
+        load_prompt(str(template), "Hall.") == "Hall. Answer LEFT, MIDDLE, or RIGHT only. Costs $0."
+    )
+    template.write_text("Hello $unknown")
+    with pytest.raises(ConfigError, match="placeholder"):
+        load_prompt(str(template), "x")
+
+
+def test_process_prints_ready_and_stops_on_sigterm() -> None:
+    zenoh_port, http_port = free_tcp_port(), free_tcp_port()
+    process = subprocess.Popen(
+        [
+            sys.executable, "-m", "advisor_server.cli", "--backend", "oracle",
+            "--listen", f"tcp/127.0.0.1:{zenoh_port}", "--http", f"127.0.0.1:{http_port}",
+        ],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "CODRIVER_TOKEN": ""},
+    )  # fmt: skip
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline()
+        assert line.startswith("advisor ready: backend=oracle")
+        assert f"listening=tcp/127.0.0.1:{zenoh_port}" in line
+        assert f"http=http://127.0.0.1:{http_port}" in line
+        assert httpx.get(f"http://127.0.0.1:{http_port}/healthz").json()["ok"]
+        t0 = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=15) == 0
+        assert time.monotonic() - t0 < 10
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_process_exits_2_on_bad_config() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "advisor_server.cli", "--max-inflight", "0", "--http", "off"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2 and "--max-inflight" in done.stderr

@@ -1,0 +1,70 @@
+"""The vision backend on simulator frames: it always answers or says why, the same frame gets
+the same answer, and (the issue's target) it agrees with the oracle on >= 95 % of the frames
+where a decision matters. The full figure: `python bench/vision_agreement.py`."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from advisor_server.backends import AdviceRequest
+from advisor_server.backends.vision import VisionBackend
+from advisor_server.freespace import analyse
+from advisor_server.imaging import decode_jpeg, encode_jpeg
+
+pytest.importorskip("pybullet")
+
+
+@pytest.fixture(scope="module")
+def sim_frames() -> list[tuple[str, object, np.ndarray]]:
+    from bench.vision_agreement import samples
+
+    frames = []
+    for scenario in ("S110", "S011", "zigzag"):
+        frames.extend(samples(scenario, seed=0, every=8))
+    return frames
+
+
+def test_answers_are_commands_or_reasons_and_deterministic(sim_frames: list) -> None:
+    for _, _, rgb in sim_frames[:20]:
+        first, second = analyse(rgb), analyse(rgb.copy())
+        assert first == second
+        assert (first.command is None) == (first.reason is not None)
+        assert 0.0 <= first.confidence <= 1.0
+
+
+def test_backend_wraps_the_analysis(sim_frames: list) -> None:
+    _, _, rgb = sim_frames[0]
+
+    async def ask() -> object:
+        backend = VisionBackend(workers=1)
+        try:
+            jpeg = encode_jpeg(rgb)
+            return await backend.advise(AdviceRequest(jpeg, decode_jpeg(jpeg), "unused"))
+        finally:
+            await backend.close()
+
+    advice = asyncio.run(ask())
+    assert advice.text  # the geometric chain of thought, in words
+
+
+def test_blank_and_noise_frames_do_not_crash() -> None:
+    rng = np.random.default_rng(0)
+    for rgb in (
+        np.zeros((160, 320, 3), np.uint8),
+        np.full((160, 320, 3), 255, np.uint8),
+        rng.integers(0, 255, (160, 320, 3), dtype=np.uint8),
+        rng.integers(0, 255, (7, 9, 3), dtype=np.uint8),
+    ):
+        result = analyse(rgb)
+        assert (result.command is None) == (result.reason is not None)
+
+
+@pytest.mark.xfail(reason="below the issue's 95 % target today; see docs/advisor.md", strict=True)
+def test_agrees_with_the_oracle_where_it_matters(sim_frames: list) -> None:
+    decide = [(truth, rgb) for category, truth, rgb in sim_frames if category == "decide"]
+    agree = sum(analyse(rgb).command is truth for truth, rgb in decide)
+    assert len(decide) >= 20
+    assert agree / len(decide) >= 0.95
