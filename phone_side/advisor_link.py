@@ -104,11 +104,16 @@ class ZenohLink:
         self._worker = threading.Thread(target=self._publish_forever, name="link-tx", daemon=True)
         self._worker.start()
 
+    @property
+    def advisor_present(self) -> bool:
+        """An advisor subscribes to this vehicle's frames right now."""
+        return bool(self._frame_pub.matching_status.matching)
+
     def offer_frame(self, job: FrameJob) -> bool:
         """Queue a frame for encoding and publishing; False (nothing queued) while busy, or
         while no advisor subscribes (a frame nobody receives would only hold an in-flight
         slot until it timed out)."""
-        if not self._frame_pub.matching_status.matching:
+        if not self.advisor_present:
             self.frames_unmatched += 1
             return False
         with self._cond:

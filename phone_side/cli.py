@@ -18,6 +18,8 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "phone_side.sim.cli",
     "phone_side.drive_cli",
     "phone_side.record_cli",
+    "phone_side.evaluation.eval_cli",
+    "phone_side.evaluation.demo",
 )
 
 

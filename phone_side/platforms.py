@@ -51,6 +51,12 @@ class SimPlatform:
     def close(self) -> None:
         self.sim.close()
 
+    def __enter__(self) -> SimPlatform:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def _drive(self, steering: float, throttle: float) -> None:
         if self.done:  # the episode is over: hold still until the next reset
             return

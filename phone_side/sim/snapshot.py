@@ -9,17 +9,20 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.axes import Axes
 from matplotlib.patches import Circle, Polygon, Rectangle
 
 from phone_side.sim.car import CAR
 from phone_side.sim.expert import Expert
 from phone_side.sim.hallway_sim import HallwaySim, Outcome
+from phone_side.sim.oracle import Group
 from phone_side.sim.scenario import Scenario
 from shared import Command
 
@@ -50,13 +53,33 @@ def snapshot(
         image = sim.reset()
         scenario, pose, groups, lighting = sim.scenario, sim.pose, sim.groups, sim.lighting
     path, outcome = expert_run(scenario, seed)
-    hallway = scenario.hallway
     fig = plt.figure(figsize=(11, 8.5))
     top = fig.add_axes((0.2, 0.52, 0.6, 0.42))
     top.imshow(image)
     top.set_title(f"{scenario.name}: camera at the start (seed {seed}, {lighting} light)")
     top.axis("off")
     ax = fig.add_axes((0.06, 0.06, 0.9, 0.4))
+    draw_map(ax, scenario, groups, path, pose)
+    result = "no result" if outcome is None else f"{outcome.kind} in {outcome.t_s:.1f} s"
+    ax.set_title(
+        f"top-down map; line: oracle-following expert (blue LEFT, grey MIDDLE, red RIGHT): {result}"
+    )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return outcome
+
+
+def draw_map(
+    ax: Axes,
+    scenario: Scenario,
+    groups: Sequence[Group],
+    path: Sequence[tuple[float, float, Command]],
+    pose: tuple[float, float, float],
+) -> None:
+    """Top-down map: walls, doors, obstacles (moving ones with their path), each blocking
+    group with the oracle's side, `path` coloured by command, the car at `pose`, the goal."""
+    hallway = scenario.hallway
     for section, x0, x1 in hallway.section_ends_m():
         for y in (section.left_y_m, section.right_y_m):
             ax.plot([x0, x1], [y, y], color="black", lw=2.5)
@@ -120,14 +143,6 @@ def snapshot(
     ax.set_xlim(-0.7, hallway.length_m + 0.3)
     ax.set_xlabel("x (m) along the hallway; up on the map = the car's left")
     ax.set_ylabel("y (m)")
-    result = "no result" if outcome is None else f"{outcome.kind} in {outcome.t_s:.1f} s"
-    ax.set_title(
-        f"top-down map; line: oracle-following expert (blue LEFT, grey MIDDLE, red RIGHT): {result}"
-    )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return outcome
 
 
 def _car_corners(x: float, y: float, yaw: float) -> list[tuple[float, float]]:

@@ -1,0 +1,1 @@
+"""Closed-loop evaluation in simulation time, through a real advisor process over zenoh."""

@@ -1,0 +1,96 @@
+"""Tables, JSON and plots of evaluation results."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from phone_side.evaluation.stats import Summary, TrialResult, summarize
+from phone_side.evaluation.suite import Batch
+
+HEADER = ("setting", "success", "95 % CI", "outcomes", "mean time s", "advised", "age p50/p90 s")
+
+
+def rows(batches: Sequence[Batch], summaries: Sequence[Summary]) -> list[tuple[str, ...]]:
+    table = []
+    for batch, summary in zip(batches, summaries, strict=True):
+        low, high = summary.ci95
+        ages = f"{summary.age_s['p50']:.2f}/{summary.age_s['p90']:.2f}" if summary.age_s else "-"
+        table.append(
+            (
+                batch.name,
+                f"{summary.successes}/{summary.trials} ({summary.success_rate:.0%})",
+                f"{low:.0%}-{high:.0%}",
+                ", ".join(f"{cause} {n}" for cause, n in summary.outcomes.items()),
+                "-" if summary.mean_time_s is None else f"{summary.mean_time_s:.1f}",
+                f"{summary.advised_share:.0%}",
+                ages,
+            )
+        )
+    return table
+
+
+def print_summaries(
+    batches: Sequence[Batch], results: Sequence[Sequence[TrialResult]]
+) -> list[Summary]:
+    summaries = [summarize(batch_results) for batch_results in results]
+    table = rows(batches, summaries)
+    widths = [max(len(h), *(len(r[i]) for r in table)) for i, h in enumerate(HEADER)]
+    print("  ".join(h.ljust(w) for h, w in zip(HEADER, widths, strict=True)))
+    print("  ".join("-" * w for w in widths))
+    for row in table:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)))
+    return summaries
+
+
+def markdown_table(batches: Sequence[Batch], summaries: Sequence[Summary]) -> str:
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows(batches, summaries)]
+    return "\n".join(lines) + "\n"
+
+
+def write_suite_outputs(
+    out: Path, batches: Sequence[Batch], summaries: Sequence[Summary], payload: dict[str, Any]
+) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(payload, indent=2))
+    (out / "results.md").write_text(markdown_table(batches, summaries))
+    sweep = [
+        (batch, summary)
+        for batch, summary in zip(batches, summaries, strict=True)
+        if "latency" in batch.name and batch.settings.scenario == "zigzag"
+    ]
+    if sweep:
+        plot_latency_sweep(out / "latency.png", sweep)
+
+
+def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(6, 4))
+    for backend in sorted({batch.backend or "none" for batch, _ in sweep}):
+        points = sorted(
+            (batch.settings.latency_s, summary)
+            for batch, summary in sweep
+            if (batch.backend or "none") == backend
+        )
+        latencies = [latency for latency, _ in points]
+        rates = [summary.success_rate for _, summary in points]
+        errors = [
+            [rate - summary.ci95[0] for rate, (_, summary) in zip(rates, points, strict=True)],
+            [summary.ci95[1] - rate for rate, (_, summary) in zip(rates, points, strict=True)],
+        ]
+        axes.errorbar(latencies, rates, yerr=errors, marker="o", capsize=3, label=backend)
+    axes.set_xlabel("advisor latency (simulation s)")
+    axes.set_ylabel("zigzag success rate (95 % CI)")
+    axes.set_ylim(0, 1.05)
+    axes.grid(alpha=0.3)
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)

@@ -1,0 +1,102 @@
+"""What to evaluate: one setting from the command line, or the paper's matrix."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, replace
+
+from phone_side.evaluation.trial import TrialSettings
+
+PAPER_SCENARIOS = ("S010", "zigzag", "S110", "S011", "moving-car", "moving-ped", "moving-car-ped")
+PAPER_ADVISORS = (None, "vision", "oracle")  # None: the policy alone
+LATENCIES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Trials of one setting. `backend` names the advisor backend, None for the policy alone."""
+
+    name: str
+    settings: TrialSettings
+    seeds: tuple[int, ...]
+    backend: str | None
+
+
+def default_max_age_s(latency_s: float) -> float:
+    """An instruction must be usable on arrival: at least its latency plus a margin."""
+    return max(2.0, latency_s + 1.0)
+
+
+def _base(args: argparse.Namespace, scenario: str) -> TrialSettings:
+    return TrialSettings(
+        scenario=scenario,
+        latency_s=args.latency,
+        error_rate=args.error_rate,
+        max_age_s=args.max_age if args.max_age is not None else default_max_age_s(args.latency),
+        inflight=args.inflight,
+        advise_hz=args.advise_hz,
+        fallback_throttle_scale=args.fallback_throttle_scale,
+        policy=args.policy,
+    )
+
+
+def _batch(
+    name: str, settings: TrialSettings, backend: str | None, args: argparse.Namespace
+) -> Batch:
+    advised = backend is not None
+    settings = replace(
+        settings,
+        advisor="server" if advised else "none",
+        key_prefix=f"eval/{backend}" if advised and args.connect is None else settings.key_prefix,
+    )
+    return Batch(name, settings, tuple(range(args.seed, args.seed + args.trials)), backend)
+
+
+def single_batch(args: argparse.Namespace) -> Batch:
+    backend = args.backend if args.advisor == "server" else None
+    name = f"{args.scenario} {backend or 'none'}"
+    return _batch(name, _base(args, args.scenario), backend, args)
+
+
+def paper_suite(args: argparse.Namespace) -> list[Batch]:
+    """The paper's Table 1 / appendix matrix, then the latency sweep on zigzag."""
+    batches = [
+        _batch(f"{scenario} {backend or 'none'}", _base(args, scenario), backend, args)
+        for scenario in PAPER_SCENARIOS
+        for backend in PAPER_ADVISORS
+    ]
+    for backend in ("oracle", "vision"):
+        for latency_s in LATENCIES_S:
+            settings = replace(
+                _base(args, "zigzag"), latency_s=latency_s, max_age_s=default_max_age_s(latency_s)
+            )
+            batches.append(
+                _batch(f"zigzag {backend} latency {latency_s:g}s", settings, backend, args)
+            )
+    return batches
+
+
+def tuning_suite(args: argparse.Namespace) -> list[Batch]:
+    """At a latency where the naive setting suffers (--latency, 2 s if not given), what the
+    design allows: frames in flight, a fallback slow-down, and the instruction max age."""
+    latency_s = args.latency or 2.0
+    naive = replace(
+        _base(args, "zigzag"),
+        latency_s=latency_s,
+        inflight=1,
+        fallback_throttle_scale=1.0,
+        max_age_s=default_max_age_s(latency_s),
+    )
+    variants = {"naive": naive}
+    for inflight in (2, 4, 8):
+        variants[f"inflight {inflight}"] = replace(naive, inflight=inflight)
+    for scale in (0.5, 0.25):
+        variants[f"slow-down {scale:g}"] = replace(naive, fallback_throttle_scale=scale)
+    for max_age_s in (latency_s + 0.5, latency_s + 3.0, latency_s + 10.0):
+        variants[f"max age {max_age_s:g}s"] = replace(naive, max_age_s=max_age_s)
+    variants["inflight 4 + slow-down 0.5"] = replace(naive, inflight=4, fallback_throttle_scale=0.5)
+    backend = args.backend
+    return [
+        _batch(f"zigzag {backend} latency {latency_s:g}s {label}", settings, backend, args)
+        for label, settings in variants.items()
+    ]
