@@ -35,7 +35,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     what.add_argument("--scenario", help="built-in scenario name or a scenario JSON file")
     what.add_argument("--suite", choices=("paper", "tuning"), help="a predefined matrix")
     parser.add_argument("--trials", type=int, default=30, help="trials per setting (30)")
-    parser.add_argument("--advisor", choices=("none", "server"), default="server")
+    parser.add_argument(
+        "--advisor",
+        choices=("none", "server", "fixed"),
+        default="server",
+        help="none: the policy alone; server: a codriver-server; fixed: --command for every frame",
+    )
+    parser.add_argument(
+        "--command", choices=("LEFT", "MIDDLE", "RIGHT"), help="the fixed advisor's instruction"
+    )
     parser.add_argument(
         "--backend",
         choices=BACKENDS,

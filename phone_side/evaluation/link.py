@@ -10,7 +10,7 @@ import zenoh
 
 from phone_side.advisor_link import FrameJob, frame_message
 from phone_side.evaluation.latency import LatencyGate
-from shared import Clock, Instruction, Keys, ProtocolError, Telemetry, decode_as, encode
+from shared import Clock, Command, Instruction, Keys, ProtocolError, Telemetry, decode_as, encode
 
 log = logging.getLogger(__name__)
 
@@ -68,3 +68,35 @@ class EvalLink:
         except ProtocolError as err:
             self.malformed += 1
             log.debug("instruction dropped: %s", err)
+
+
+class FixedAdvice:
+    """An in-process advisor that answers every frame at once with one `command`: it drives
+    the training scenes with a chosen instruction, so each row of the policy's V is checked."""
+
+    def __init__(self, vehicle: str, command: Command) -> None:
+        self.vehicle = vehicle
+        self.command = command
+        self._answers: list[bytes] = []
+
+    def offer_frame(self, job: FrameJob) -> bool:
+        answer = Instruction(
+            vehicle=self.vehicle, frame_seq=job.seq, t_capture_ns=job.t_capture_ns,
+            command=self.command, confidence=1.0, backend="fixed", model="none",
+            server="in-process", t_server_recv_ns=0, t_server_done_ns=0,
+        )  # fmt: skip
+        self._answers.append(encode(answer))
+        return True
+
+    def offer_telemetry(self, telemetry: Telemetry) -> None:
+        """Telemetry is not evaluated."""
+
+    def poll_instructions(self) -> list[bytes]:
+        answers, self._answers = self._answers, []
+        return answers
+
+    def poll_controls(self) -> list[bytes]:
+        return []
+
+    def close(self) -> None:
+        self._answers.clear()

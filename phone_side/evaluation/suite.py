@@ -53,6 +53,12 @@ def _batch(
 
 
 def single_batch(args: argparse.Namespace) -> Batch:
+    if args.advisor == "fixed":
+        if args.command is None:
+            raise ValueError("--advisor fixed needs --command LEFT|MIDDLE|RIGHT")
+        settings = replace(_base(args, args.scenario), advisor="fixed", fixed_command=args.command)
+        seeds = tuple(range(args.seed, args.seed + args.trials))
+        return Batch(f"{args.scenario} fixed {args.command}", settings, seeds, None)
     backend = args.backend if args.advisor == "server" else None
     name = f"{args.scenario} {backend or 'none'}"
     return _batch(name, _base(args, args.scenario), backend, args)

@@ -13,12 +13,12 @@ import zenoh
 
 from phone_side.control_loop import ControlLoop, LoopConfig, TickReport
 from phone_side.evaluation.latency import LatencyGate
-from phone_side.evaluation.link import EvalLink
+from phone_side.evaluation.link import EvalLink, FixedAdvice
 from phone_side.evaluation.stats import TrialResult
 from phone_side.platforms import SimPlatform
-from shared import Keys, ManualClock, Mode
+from shared import Command, Keys, ManualClock, Mode
 
-AdvisorKind = Literal["none", "server"]
+AdvisorKind = Literal["none", "server", "fixed"]
 
 
 @dataclass(frozen=True)
@@ -37,10 +37,13 @@ class TrialSettings:
     jpeg_quality: int = 80
     policy: str | None = None  # checkpoint path; None = the shipped default
     key_prefix: str = "codriver"  # the advisor's; each started advisor gets its own
+    fixed_command: str | None = None  # advisor "fixed": this instruction for every frame
 
     def describe(self) -> str:
         if self.advisor == "none":
             return f"{self.scenario} policy alone"
+        if self.advisor == "fixed":
+            return f"{self.scenario} instructed {self.fixed_command}"
         return (
             f"{self.scenario} advised, latency {self.latency_s:g} s, errors {self.error_rate:g}, "
             f"max age {self.max_age_s:g} s, in flight {self.inflight}"
@@ -78,16 +81,21 @@ class Driver:
         self.max_ticks = int((scenario.timeout_s + 1.0) * settings.rate_hz)
         self.platform = SimPlatform(HallwaySim(scenario, control_hz=settings.rate_hz), self.clock)
         self.gate: LatencyGate | None = None
-        self.link: EvalLink | None = None
-        if settings.advisor == "server":
+        self.link: EvalLink | FixedAdvice | None = None
+        if settings.advisor == "fixed":
+            if settings.fixed_command is None:
+                raise ValueError("the fixed advisor needs a command")
+            self.link = FixedAdvice(vehicle, Command(settings.fixed_command))
+        elif settings.advisor == "server":
             assert session is not None
             self.gate = LatencyGate(settings.latency_s, error_rate=settings.error_rate)
-            self.link = EvalLink(
+            eval_link = EvalLink(
                 session, vehicle, self.gate, self.clock,
                 keys=Keys(settings.key_prefix), jpeg_quality=settings.jpeg_quality,
             )  # fmt: skip
-            wait_for(lambda: self.link is not None and self.link.matched, connect_timeout_s,
-                      "no advisor subscribes to this car's frames")  # fmt: skip
+            self.link = eval_link
+            wait_for(lambda: eval_link.matched, connect_timeout_s,
+                     "no advisor subscribes to this car's frames")  # fmt: skip
         config = LoopConfig(
             vehicle=vehicle,
             rate_hz=settings.rate_hz,

@@ -74,3 +74,14 @@ def test_demo_drives_with_the_advisor_and_writes_its_pictures(
     assert not advised.startswith("advised 0%")
     assert (tmp_path / "zigzag-camera.gif").stat().st_size > 10_000
     assert (tmp_path / "zigzag-path.png").stat().st_size > 10_000
+
+
+def test_the_fixed_advisor_drives_one_row_of_the_policy(random_policy: Path) -> None:
+    settings = TrialSettings(
+        scenario="S010", advisor="fixed", fixed_command="LEFT", policy=str(random_policy)
+    )
+    with Driver(settings, vehicle="fixed") as driver:
+        result = driver.run(0)
+    assert result.advised_ticks >= result.ticks - 2  # answered from the second tick on
+    # A frame every 0.1 s, answered at once; a frame is one tick old when it is sent.
+    assert max(result.instruction_ages_s) <= 0.1 + 1 / 30 + 1e-6
