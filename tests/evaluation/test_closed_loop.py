@@ -41,8 +41,9 @@ def test_eval_cli_runs_seeded_trials_in_parallel_and_writes_json(
     random_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "eval.json"
+    policy = str(random_policy)
     argv = ["eval", "--scenario", "S010", "--trials", "4", "--advisor", "none", "--seed", "7",
-            "--policy", str(random_policy), "--workers", "2", "--json", str(out), "--no-progress"]  # fmt: skip
+            "--policy", policy, "--workers", "2", "--json", str(out), "--no-progress"]  # fmt: skip
     assert main(argv) == 0
     report = json.loads(out.read_text())
     (batch,) = report["batches"]
