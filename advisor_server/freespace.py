@@ -1,26 +1,35 @@
 """Free-space analysis of one frame: the five chain-of-thought steps done geometrically.
 
-1. Floor: pixels whose colour matches the floor just in front of the car (bottom rows), grout
-   lines closed over, cut at baseboards. Per column, the free floor ends at some row: the
-   free-space boundary.
-2. Ground plane: with the camera's height, pitch and field of view, each boundary point is a
-   point on the floor (forward, left) in metres in the car's frame.
-3. Walls: on each side, a line nearly along the heading through the most boundary points with
-   no floor seen beyond it (RANSAC). Boundary points well inside both walls are obstacles; a
-   run of such columns is one obstacle, placed at its nearest depth, and expressed as a span
-   u in [0, 1] across the hallway (0 = left wall).
-4. The nearest obstacle group that blocks the middle corridor: the free gaps between the walls
-   and its members, left and right of the blocking ones.
+1. Obstacles: the floor is segmented by its colour (a robust reference from the bottom rows:
+   brightness ratio and brightness-free chromaticity, so dim light does not matter), grout
+   lines closed over; per image column the free floor seen from the bottom ends at some row,
+   the free-space boundary. Walls and baseboards are darker than the floor, obstacles are
+   coloured (or grey and darker): both end the floor.
+2. Position: with the camera's height, pitch and field of view (defaults: the simulator's
+   camera), each boundary point is a point on the floor. The two walls are parallel lines along
+   the heading through the most boundary points with no floor beyond them (RANSAC, then a joint
+   fit with one shared direction); that gives the hallway frame: distance along the hallway
+   from the camera and lateral offset from its centre line (left positive). Boundary points
+   well inside the walls are obstacle fronts; runs of such columns are obstacles, each with its
+   nearest distance and lateral extent in metres.
+3. Free space: obstacles closer than `group_gap_m` along the hallway form a group (the
+   oracle's rule); a group blocks when a member reaches into +-`corridor_half_m` of the centre
+   line. The free gaps are the intervals between the walls and the members. Floor the camera
+   cannot see at the group's distance (outside the field of view) does not count as free.
+   Something spanning the hallway at the far end of the walls is the end wall, not a group.
+4. Which is larger: the widest gap left of the blocking members against the widest right of
+   them, for the first blocking group within `lookahead_m` of the car's front.
 5. LEFT or RIGHT for the wider gap (near ties go RIGHT, as the simulator's oracle does);
-   MIDDLE when nothing blocks within the look-ahead.
+   MIDDLE when nothing blocks within the look-ahead. The confidence grows with the difference.
 
 The camera defaults are the simulator's (90 degree horizontal FOV, 0.18 m high, 6 degrees
-down); a real car sets its own in `Params`.
+down, 0.025 m behind the front bumper); a real car sets its own in `Params`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import cv2
@@ -34,23 +43,31 @@ class Params:
     fov_deg: float = 90.0  # horizontal field of view (the simulator's camera by default)
     camera_height_m: float = 0.18
     camera_pitch_down_deg: float = 6.0
+    camera_behind_front_m: float = 0.025  # from the camera to the car's front
+    # Where the floor's edge lies below the boundary row, in pixels: calibrated on the
+    # simulator's frames against ground truth (the renderer's pixel convention, JPEG blur).
+    row_offset_px: float = 0.5
+    hallway_width_m: float = 2.4  # assumed where only one wall is seen
+    hallway_width_max_m: float = 3.2  # ... and the widest it may be there
     max_range_m: float = 8.0
-    wall_margin_m: float = 0.08
-    corridor_half_u: float = 0.08  # the car's path: +-0.2 m of a 2.4 m hallway
-    lookahead_m: float = 4.0
+    wall_margin_m: float = 0.1  # boundary points this far inside a wall are obstacles
+    corridor_half_m: float = 0.2  # the car's path: +-0.2 m of the centre line
+    lookahead_m: float = 4.0  # from the car's front
     group_gap_m: float = 0.6
-    tie_margin_u: float = 0.06  # a left gap must be this much wider to beat the right
-    floor_chroma_tol: float = 6.0  # Lab a/b distance from the floor colour
-    floor_light_tol: float = 0.25  # Lab L, relative to the floor's
-    baseboard_ratio: float = 0.4  # darker than this (relative to the floor) is a baseboard
+    tie_margin_m: float = 0.15  # a left gap must be this much wider to beat the right
+    floor_light_min: float = 0.84  # darker than this (relative to the floor) is not floor
+    floor_chroma_tol: float = 0.035  # chromaticity distance from the floor's
     min_blob_cols: int = 3
+    min_blob_rows: int = 3  # an obstacle rises at least this many rows above the floor
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Blob:
-    u_lo: float
-    u_hi: float
-    depth_m: float
+    """One obstacle front in the hallway frame (y left of the centre line, metres)."""
+
+    y_lo_m: float
+    y_hi_m: float
+    ahead_m: float  # from the car's front to its nearest point, along the hallway
     first_column: int
 
 
@@ -60,31 +77,39 @@ class Analysis:
     confidence: float
     reason: str | None
     blobs: tuple[Blob, ...] = ()
-    left_gap_u: float | None = None
-    right_gap_u: float | None = None
+    left_gap_m: float | None = None
+    right_gap_m: float | None = None
+    hallway_width_m: float | None = None
 
     def explain(self) -> str:
         if self.command is None:
             return f"no answer: {self.reason}"
-        if self.left_gap_u is None or self.right_gap_u is None:
+        if self.left_gap_m is None or self.right_gap_m is None:
             return f"{len(self.blobs)} obstacle(s), none blocks the middle nearby: MIDDLE"
         return (
             f"{len(self.blobs)} obstacle(s); the nearest group blocks the middle; free space "
-            f"left {self.left_gap_u:.2f}, right {self.right_gap_u:.2f} of the hallway width: "
-            f"{self.command.value}"
+            f"left {self.left_gap_m:.2f} m, right {self.right_gap_m:.2f} m: {self.command.value}"
         )
 
 
 def analyse(rgb: np.ndarray, params: Params = Params()) -> Analysis:
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or min(rgb.shape[:2]) < 16:
+        return Analysis(None, 0.0, "bad_image")
     height, width = rgb.shape[:2]
-    boundary = free_space_boundary(floor_mask(rgb, params))
+    not_floor, strong, baseboard = non_floor_mask(rgb, params)
+    boundary, rise = free_space_boundary(not_floor)
+    solid = _near_boundary(strong, boundary)
+    wallish = _near_boundary(baseboard, boundary)
     ground = GroundCamera(width, height, params)
-    forward_m, left_m, seen = ground.project(boundary)
-    walls = fit_walls_bev(forward_m[seen], left_m[seen])
-    if walls is None:
-        return Analysis(None, 0.0, "no_walls")
-    blobs = find_blobs_bev(forward_m, left_m, seen, boundary >= height - 1, walls, params)
-    return decide(blobs, params)
+    forward, left, seen = ground.project(boundary)
+    at_bottom = boundary >= height - 1
+    hallway = fit_hallway(forward, left, seen & ~at_bottom, wallish, params)
+    if hallway is None:  # no wall in sight: assume the car is centred and along the hallway
+        half = params.hallway_width_m / 2
+        spread = (params.hallway_width_max_m - params.hallway_width_m) / 2
+        hallway = Hallway(0.0, half, -half, params.max_range_m, 0, (-spread, spread))
+    blobs = find_blobs(forward, left, seen, np.where(solid, rise, 0), hallway, params)
+    return decide(blobs, hallway, ground, params)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -95,12 +120,17 @@ class GroundCamera:
     height: int
     params: Params
 
+    @property
+    def focal_px(self) -> float:
+        return (self.width / 2) / math.tan(math.radians(self.params.fov_deg) / 2)
+
     def project(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(forward_m, left_m, valid) of the floor point seen at `rows[column]`."""
         p = self.params
-        focal_px = (self.width / 2) / math.tan(math.radians(p.fov_deg) / 2)
+        focal_px = self.focal_px
         x = (np.arange(self.width) + 0.5 - self.width / 2) / focal_px
-        y = (np.minimum(rows, self.height - 1) + 0.5 - self.height / 2) / focal_px
+        rows = np.minimum(rows, self.height - 1) + p.row_offset_px
+        y = (rows + 0.5 - self.height / 2) / focal_px
         pitch = math.radians(p.camera_pitch_down_deg)
         down = y * math.cos(pitch) + math.sin(pitch)
         valid = down > 1e-3
@@ -108,149 +138,354 @@ class GroundCamera:
         forward = scale * (math.cos(pitch) - y * math.sin(pitch))
         return forward, -scale * x, valid & (forward < p.max_range_m)
 
-
-Wall = tuple[float, float]  # left_m = slope * forward_m + offset, in the car's frame
-
-
-def _ransac_wall(
-    forward: np.ndarray, left: np.ndarray, rng: np.random.Generator, side: float
-) -> Wall | None:
-    """The wall on one side (side +1 left, -1 right): a line nearly along the heading through
-    the most floor-boundary points, with no floor seen beyond it."""
-    pick = side * left > 0.2
-    forward, left = forward[pick], left[pick]
-    if len(forward) < 8:
-        return None
-    pairs = rng.integers(0, len(forward), size=(RANSAC_TRIALS, 2))
-    dz = forward[pairs[:, 1]] - forward[pairs[:, 0]]
-    ok = np.abs(dz) > 0.2
-    pairs, dz = pairs[ok], dz[ok]
-    slopes = (left[pairs[:, 1]] - left[pairs[:, 0]]) / dz
-    ok = np.abs(slopes) < MAX_WALL_SLOPE
-    pairs, slopes = pairs[ok], slopes[ok]
-    if len(slopes) == 0:
-        return None
-    offsets = left[pairs[:, 0]] - slopes * forward[pairs[:, 0]]
-    residual = left[None, :] - (slopes[:, None] * forward[None, :] + offsets[:, None])
-    tolerance = RANSAC_TOL_M * (1 + forward[None, :] / 3)
-    inliers = np.abs(residual) < tolerance
-    beyond = side * residual > 3 * tolerance
-    best = int(np.argmax(inliers.sum(axis=1) - RANSAC_VIOLATION_COST * beyond.sum(axis=1)))
-    if inliers[best].sum() < 8:
-        return None
-    slope, offset = np.polyfit(forward[inliers[best]], left[inliers[best]], 1)
-    return float(slope), float(offset)
+    def edge_angles(self) -> tuple[float, float]:
+        """Bearing (left positive, radians) of the image's left and right edge columns."""
+        half = math.atan((self.width / 2 - 1) / self.focal_px)
+        return half, -half
 
 
-RANSAC_TRIALS = 300
-RANSAC_TOL_M = 0.04
-RANSAC_VIOLATION_COST = 3
-MAX_WALL_SLOPE = 0.6  # the car may be turned up to ~30 degrees from the hallway
+# ---- step 1: the floor and the free-space boundary ------------------------------------------
 
 
-def fit_walls_bev(forward: np.ndarray, left: np.ndarray) -> tuple[Wall, Wall] | None:
-    rng = np.random.default_rng(0)  # deterministic: the same frame, the same answer
-    left_wall = _ransac_wall(forward, left, rng, +1.0)
-    right_wall = _ransac_wall(forward, left, rng, -1.0)
-    if left_wall is None or right_wall is None:
-        return None
-    return left_wall, right_wall
+def non_floor_mask(rgb: np.ndarray, params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boolean masks of pixels that are not free floor, of those that are clearly not
+    (another colour, or much darker: obstacles, baseboards; not grout or shading), and of
+    baseboard-dark grey pixels (where a wall meets the floor).
+
+    Floor: about as bright as the floor reference or brighter (glare), with its chromaticity.
+    Walls and baseboards are darker, obstacles differ in chromaticity. Grout lines (thin and
+    darker) are closed over; specks of one or two pixels are dropped.
+    """
+    red, green, blue = (c.astype(np.float32) for c in cv2.split(np.ascontiguousarray(rgb)))
+    total = red + green + blue + 3.0
+    light = total / 3.0
+    chroma_r = red / total
+    chroma_b = blue / total
+    height = rgb.shape[0]
+    band = slice(height - max(4, height // 8), height)
+    ref_r, ref_b, ref_light = _floor_reference(
+        chroma_r[band], chroma_b[band], light[band], rgb[band]
+    )
+    chroma = np.hypot(chroma_r - ref_r, chroma_b - ref_b)
+    floor_colour = chroma < params.floor_chroma_tol
+    floor = (light > params.floor_light_min * ref_light) & floor_colour
+    # Grout: thin, darker lines of the floor's hue. Closing fills them (and only them: the
+    # fill is limited to darker floor-hued pixels, never an obstacle's colour).
+    grout = floor_colour & (light > GROUT_LIGHT_MIN * ref_light)
+    closed = cv2.morphologyEx(floor.astype(np.uint8), cv2.MORPH_CLOSE, _GROUT_CLOSE)
+    filled = (floor | (closed.astype(bool) & grout)).astype(np.uint8)
+    smooth = cv2.morphologyEx(filled, cv2.MORPH_CLOSE, _SQUARE3)
+    not_floor = cv2.morphologyEx(1 - smooth, cv2.MORPH_OPEN, _SQUARE3).astype(bool)
+    strong = not_floor & ~grout
+    baseboard = (light < BASEBOARD_LIGHT_MAX * ref_light) & (chroma < 2 * params.floor_chroma_tol)
+    return not_floor, strong, baseboard
 
 
-def find_blobs_bev(
-    forward: np.ndarray,
-    left: np.ndarray,
-    seen: np.ndarray,
-    at_bottom: np.ndarray,
-    walls: tuple[Wall, Wall],
-    params: Params,
-) -> list[Blob]:
-    """Obstacles: runs of columns whose floor ends well inside the walls."""
-    (ls, lo), (rs, ro) = walls
-    wall_left = ls * forward + lo
-    wall_right = rs * forward + ro
-    margin = params.wall_margin_m
-    inside = seen & (left < wall_left - margin) & (left > wall_right + margin)
-    obstacle = inside | at_bottom
-    blobs = []
-    edges = np.flatnonzero(np.diff(np.r_[0, obstacle.astype(np.int8), 0]))
-    for start, stop in zip(edges[::2], edges[1::2], strict=True):
-        if stop - start < params.min_blob_cols:
-            continue
-        run = slice(start, stop)
-        near = float(np.min(np.where(seen[run], forward[run], 0.0)))
-        z = max(near, 0.05)
-        width_m = (ls * z + lo) - (rs * z + ro)
-        if width_m <= 0.3:
-            continue
-        # Columns to lateral metres at the run's nearest depth (the rays of its edges).
-        focal = (len(forward) / 2) / math.tan(math.radians(params.fov_deg) / 2)
-        y_hi = -((start - len(forward) / 2) / focal) * z
-        y_lo = -((stop - len(forward) / 2) / focal) * z
-        u_lo = ((ls * z + lo) - y_hi) / width_m
-        u_hi = ((ls * z + lo) - y_lo) / width_m
-        blobs.append(Blob(float(u_lo), float(u_hi), z, int(start)))
-    return blobs
+GROUT_LIGHT_MIN = 0.4
+BASEBOARD_LIGHT_MAX = 0.45
+_GROUT_CLOSE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))
+_SQUARE3 = np.ones((3, 3), np.uint8)
 
 
-def floor_mask(rgb: np.ndarray, params: Params) -> np.ndarray:
-    """Boolean mask of floor pixels: the floor's colour, grout lines closed over, cut off at
-    baseboards (much darker than grout), which keeps out a floor-coloured end wall."""
-    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
-    height, width = rgb.shape[:2]
-    sample = lab[height - max(4, height // 20) :, width // 4 : 3 * width // 4].reshape(-1, 3)
-    ref = np.median(sample, axis=0)
-    chroma = np.hypot(lab[..., 1] - ref[1], lab[..., 2] - ref[2])
-    ratio = lab[..., 0] / max(float(ref[0]), 1.0)
-    tile = (chroma < params.floor_chroma_tol) & (np.abs(ratio - 1.0) < params.floor_light_tol)
-    baseboard = (ratio < params.baseboard_ratio).astype(np.uint8)
-    mask = cv2.morphologyEx(tile.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
-    clear = cv2.dilate(baseboard, np.ones((3, 3), np.uint8)) == 0
-    mask = (mask.astype(bool) & clear).astype(np.uint8)
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    return mask.astype(bool)
+def _floor_reference(
+    chroma_r: np.ndarray, chroma_b: np.ndarray, light: np.ndarray, img: np.ndarray
+) -> tuple[float, float, float]:
+    """Median chromaticity and brightness of the bottom band's low-saturation pixels (a close
+    obstacle in the band is strongly coloured and left out); every other pixel is enough."""
+    sub = (slice(None, None, 2), slice(None, None, 2))
+    saturation = cv2.cvtColor(np.ascontiguousarray(img[sub]), cv2.COLOR_RGB2HSV)[..., 1]
+    pick = saturation < 90  # of 255
+    if pick.sum() < 0.1 * pick.size:
+        pick = np.ones_like(pick)
+    return (
+        float(np.median(chroma_r[sub][pick])),
+        float(np.median(chroma_b[sub][pick])),
+        max(float(np.median(light[sub][pick])), 1.0),
+    )
 
 
-def free_space_boundary(floor: np.ndarray) -> np.ndarray:
-    """Per column, the row where the floor seen from the bottom ends (float, (width,)).
+def free_space_boundary(not_floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column, the row just above the free floor seen from the bottom (float, (width,)),
+    and how many non-floor rows rise from there (an obstacle's or wall's height in rows).
 
     The floor at the bottom may be missing in a column (a close obstacle); then the boundary
     is the bottom row itself.
     """
-    height, _ = floor.shape
-    not_floor = ~floor[::-1]  # bottom row first
-    first_gap = np.where(not_floor.any(axis=0), not_floor.argmax(axis=0), height)
-    boundary: np.ndarray = (height - first_gap).astype(np.float64)
-    return boundary  # the row just above the free floor
+    height, _ = not_floor.shape
+    flipped = not_floor[::-1]  # bottom row first
+    first_gap = np.where(flipped.any(axis=0), flipped.argmax(axis=0), height)
+    # Rows of non-floor from the boundary up: the first floor row above it.
+    above = np.arange(height)[:, None] >= first_gap[None, :]
+    floor_again = above & ~flipped
+    end = np.where(floor_again.any(axis=0), floor_again.argmax(axis=0), height)
+    rise = (end - first_gap).astype(np.int64)
+    # Between the last floor row and the first non-floor row.
+    boundary = np.clip(height - first_gap - 0.5, 0.0, height - 1.0).astype(np.float64)
+    return boundary, rise
 
 
-def decide(blobs: list[Blob], params: Params) -> Analysis:
-    """Steps 4 and 5 on the blobs: the oracle's rule, in hallway-relative units."""
-    near = sorted((b for b in blobs if b.depth_m < params.lookahead_m), key=lambda b: b.depth_m)
-    lo_c, hi_c = 0.5 - params.corridor_half_u, 0.5 + params.corridor_half_u
-    for index, blob in enumerate(near):
-        if not (blob.u_hi > lo_c and blob.u_lo < hi_c):
+def _near_boundary(mask: np.ndarray, boundary: np.ndarray) -> np.ndarray:
+    """Per column: whether `mask` has a pixel within a few rows above the boundary."""
+    lowest = np.floor(boundary + 0.5).astype(np.int64)
+    columns = np.arange(mask.shape[1])
+    result: np.ndarray = np.zeros(mask.shape[1], bool)
+    for k in range(4):
+        result |= mask[np.maximum(lowest - k, 0), columns]
+    return result
+
+
+# ---- step 2: the hallway frame ---------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Hallway:
+    """The hallway in the camera's floor frame: its direction and the walls' offsets."""
+
+    heading_rad: float  # the hallway's direction, left of the camera's heading positive
+    left_m: float  # the left wall's lateral offset from the camera (along the hallway frame)
+    right_m: float
+    far_m: float  # how far along the hallway the walls are seen
+    walls_seen: int
+    center_spread_m: tuple[float, float] = (0.0, 0.0)  # one wall unseen: where else the centre
+    # line may be, relative to center_m (the unseen wall anywhere up to the widest hallway)
+
+    @property
+    def center_m(self) -> float:
+        return (self.left_m + self.right_m) / 2
+
+    def to_hallway(self, forward: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Camera floor frame to (along, lateral-from-camera) in the hallway frame."""
+        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
+        return forward * c + left * s, -forward * s + left * c
+
+
+RANSAC_TRIALS = 300
+RANSAC_TOL_M = 0.04
+MAX_WALL_SLOPE = 0.7  # the car may be turned up to ~35 degrees from the hallway
+WALL_BIN_M = 0.2  # a wall line's support: how many such lengths along it have points on it
+MIN_WALL_BINS = 5  # 1 m: longer than any obstacle's front
+MIN_SECOND_WALL_BINS = 3  # parallel to the first, beside it
+BEYOND_COST = 1.0  # per boundary point seen beyond a candidate wall (floor behind a wall)
+
+
+def _support(inliers: np.ndarray, beyond: np.ndarray, bins: np.ndarray) -> np.ndarray:
+    """Per candidate line: lengths along it that carry inliers, less floor seen beyond it.
+    Counting lengths, not points, keeps an obstacle's front (many columns, little length) from
+    passing for a wall."""
+    order = np.argsort(bins, kind="stable")
+    sorted_bins = bins[order]
+    starts = np.flatnonzero(np.r_[True, sorted_bins[1:] != sorted_bins[:-1]])
+    covered = np.logical_or.reduceat(inliers[:, order], starts, axis=1).sum(axis=1)
+    result: np.ndarray = covered - BEYOND_COST * beyond.sum(axis=1)
+    return result
+
+
+def fit_hallway(
+    forward: np.ndarray,
+    left: np.ndarray,
+    usable: np.ndarray,
+    wallish: np.ndarray,
+    params: Params,
+) -> Hallway | None:
+    """The two walls: the best supported line nearly along the heading (RANSAC, no floor
+    beyond it), then the best supported parallel line on the other side; one shared direction
+    fitted to both."""
+    pick = usable & (forward > 0.25)
+    f, y, wall_px = forward[pick], left[pick], wallish[pick]
+    if len(f) < 2 * MIN_WALL_BINS:
+        return None
+    bins = np.minimum(f / WALL_BIN_M, 1000).astype(np.int64)
+    rng = np.random.default_rng(0)  # deterministic: the same frame, the same answer
+    tol = RANSAC_TOL_M * (1 + f / 3)
+    pairs = rng.integers(0, len(f), size=(RANSAC_TRIALS, 2))
+    df = f[pairs[:, 1]] - f[pairs[:, 0]]
+    ok = np.abs(df) > 0.3
+    pairs, df = pairs[ok], df[ok]
+    slopes = (y[pairs[:, 1]] - y[pairs[:, 0]]) / df
+    ok = np.abs(slopes) < MAX_WALL_SLOPE
+    pairs, slopes = pairs[ok], slopes[ok]
+    if len(slopes) == 0:
+        return None
+    offsets = y[pairs[:, 0]] - slopes * f[pairs[:, 0]]
+    residual = y[None, :] - (slopes[:, None] * f[None, :] + offsets[:, None])
+    side = np.sign(offsets)[:, None]
+    inliers = np.abs(residual) < tol[None, :]
+    beyond = side * residual > 3 * tol[None, :]
+    score = _support(inliers & wall_px[None, :], beyond, bins)
+    best = int(np.argmax(score))
+    if score[best] < MIN_WALL_BINS or offsets[best] == 0:
+        return None
+    in_a = inliers[best]
+    slope, offset_a = np.polyfit(f[in_a], y[in_a], 1)
+    side_a = 1.0 if offset_a > 0 else -1.0
+    in_a = np.abs(y - (slope * f + offset_a)) < tol
+    # The other wall: parallel, on the other side, at a plausible width.
+    o = y - slope * f
+    cos_h = 1 / math.sqrt(1 + slope**2)
+    sep = side_a * (offset_a - o) * cos_h
+    cand = np.flatnonzero((sep > 1.0) & (sep < 5.0) & (side_a * o < 0))
+    in_b = None
+    if len(cand) >= MIN_WALL_BINS:
+        oc = o[cand]
+        close = np.abs(o[None, :] - oc[:, None]) < 1.5 * tol[None, :]
+        beyond_b = -side_a * (o[None, :] - oc[:, None]) > 3 * tol[None, :]
+        # Lengths along this wall, not along the view; only where the first wall is seen too:
+        # a hallway that widens further on must not pair its near wall with a far one.
+        along = (f + slope * y) * cos_h
+        span = along[in_a]
+        overlap = (along > span.min()) & (along < span.max())
+        close &= overlap[None, :]
+        score_b = _support(
+            close & wall_px[None, :], beyond_b, np.maximum(along / WALL_BIN_M, 0).astype(np.int64)
+        )
+        k = int(np.argmax(score_b))
+        if score_b[k] >= MIN_SECOND_WALL_BINS:
+            in_b = close[k]
+    if in_b is not None and in_a.sum() >= 2 and in_b.sum() >= 2:
+        rows = np.concatenate([f[in_a], f[in_b]])
+        design = np.zeros((len(rows), 3))
+        design[:, 0] = rows
+        design[: in_a.sum(), 1] = 1.0
+        design[in_a.sum() :, 2] = 1.0
+        target = np.concatenate([y[in_a], y[in_b]])
+        (slope, offset_a, offset_b), *_ = np.linalg.lstsq(design, target, rcond=None)
+        cos_h = 1 / math.sqrt(1 + slope**2)
+        wall_a, wall_b = offset_a * cos_h, offset_b * cos_h
+        far = float(max(f[in_a].max(), f[in_b].max()))
+        seen_walls = 2
+    else:
+        wall_a = offset_a * cos_h
+        # The unseen wall: the assumed width away, or beyond all the floor seen on its side.
+        lateral = (y - f * slope) * cos_h
+        near = side_a * lateral[f < 2.5]  # far points' lateral errors are larger
+        reach = float(np.sort(near)[min(1, len(near) - 1)]) if len(near) else 0.0
+        wall_b = side_a * min(side_a * wall_a - params.hallway_width_m, reach - 0.05)
+        far = float(f[in_a].max()) if in_a.any() else 0.0
+        seen_walls = 1
+        widest = side_a * wall_a - params.hallway_width_max_m
+        spread = max(0.0, (side_a * wall_b - widest) / 2)
+    heading = math.atan(slope)
+    left_m, right_m = (wall_a, wall_b) if side_a > 0 else (wall_b, wall_a)
+    if left_m - right_m < 0.8:
+        return None
+    spread_m = (0.0, 0.0) if seen_walls == 2 else ((-spread, 0.0) if side_a > 0 else (0.0, spread))
+    return Hallway(heading, float(left_m), float(right_m), far, seen_walls, spread_m)
+
+
+# ---- step 2b: obstacles ----------------------------------------------------------------------
+
+
+def find_blobs(
+    forward: np.ndarray,
+    left: np.ndarray,
+    seen: np.ndarray,
+    rise: np.ndarray,
+    hallway: Hallway,
+    params: Params,
+) -> list[Blob]:
+    """Obstacles: runs of columns whose floor ends well inside the walls."""
+    along, lateral = hallway.to_hallway(np.where(seen, forward, 0.0), np.where(seen, left, 0.0))
+    margin = params.wall_margin_m
+    inside = (lateral < hallway.left_m - margin) & (lateral > hallway.right_m + margin)
+    obstacle = seen & inside & (along > 0.0) & (rise >= params.min_blob_rows)
+    center = hallway.center_m
+    blobs: list[Blob] = []
+    edges = np.flatnonzero(np.diff(np.r_[0, obstacle.astype(np.int8), 0]))
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        # Split a run where the depth jumps: two obstacles, one behind the other.
+        cuts = np.flatnonzero(np.abs(np.diff(along[start:stop])) > 0.25) + 1
+        bounds = [start, *(start + cuts), stop]
+        for a, b in itertools.pairwise(bounds):
+            if b - a < params.min_blob_cols:
+                continue
+            run_along, run_lat = along[a:b], lateral[a:b]
+            blobs.append(
+                Blob(
+                    float(run_lat.min() - center),
+                    float(run_lat.max() - center),
+                    float(run_along.min() - params.camera_behind_front_m),
+                    int(a),
+                )
+            )
+    return blobs
+
+
+# ---- steps 3 to 5 ----------------------------------------------------------------------------
+
+
+def decide(blobs: list[Blob], hallway: Hallway, ground: GroundCamera, params: Params) -> Analysis:
+    """The oracle's rule on the obstacles, in metres in the hallway frame."""
+    width_m = hallway.left_m - hallway.right_m
+    half = width_m / 2
+    end_wall_m = hallway.far_m - params.camera_behind_front_m - 0.4
+    near = sorted((b for b in blobs if b.ahead_m < params.lookahead_m), key=lambda b: b.ahead_m)
+    groups: list[list[Blob]] = []
+    group_far = -math.inf
+    for blob in near:
+        depth = min(max(blob.y_hi_m - blob.y_lo_m, 0.1), 0.5)
+        if groups and blob.ahead_m < group_far + params.group_gap_m:
+            groups[-1].append(blob)
+            group_far = max(group_far, blob.ahead_m + depth)
+        else:
+            groups.append([blob])
+            group_far = blob.ahead_m + depth
+    c = params.corridor_half_m
+    for group in groups:
+        lo_c, hi_c = hallway.center_spread_m[0] - c, hallway.center_spread_m[1] + c
+        blockers = [b for b in group if b.y_hi_m > lo_c and b.y_lo_m < hi_c]
+        if not blockers:
             continue
-        group = [b for b in near[index:] if b.depth_m - blob.depth_m < params.group_gap_m]
-        group += [b for b in near[:index] if blob.depth_m - b.depth_m < params.group_gap_m]
-        blockers = [b for b in group if b.u_hi > lo_c and b.u_lo < hi_c]
-        block_lo = min(b.u_lo for b in blockers)
-        block_hi = max(b.u_hi for b in blockers)
-        gaps = _free_intervals([(b.u_lo, b.u_hi) for b in group])
-        left = max((hi - lo for lo, hi in gaps if hi <= block_lo), default=0.0)
-        right = max((hi - lo for lo, hi in gaps if lo >= block_hi), default=0.0)
-        command = Command.LEFT if left > right + params.tie_margin_u else Command.RIGHT
+        occupied = [(b.y_lo_m, b.y_hi_m) for b in group]
+        span = _covered(occupied, -half, half)
+        if group[0].ahead_m > end_wall_m or span > 0.85 * width_m:
+            break  # the end wall (or something across the whole hallway): no way past
+        # Floor outside the field of view at the group's distance does not count as free.
+        distance = group[0].ahead_m + params.camera_behind_front_m
+        view_lo, view_hi = _view_interval(hallway, ground, distance)
+        if view_hi < half:
+            occupied.append((view_hi, half))
+        if view_lo > -half:
+            occupied.append((-half, view_lo))
+        gaps = _free_intervals(occupied, -half, half)
+        block_lo = min(b.y_lo_m for b in blockers)
+        block_hi = max(b.y_hi_m for b in blockers)
+        left = max((hi - lo for lo, hi in gaps if lo >= block_hi), default=0.0)
+        right = max((hi - lo for lo, hi in gaps if hi <= block_lo), default=0.0)
+        command = Command.LEFT if left > right + params.tie_margin_m else Command.RIGHT
         confidence = min(1.0, abs(left - right) / max(left + right, 1e-6))
-        return Analysis(command, round(confidence, 3), None, tuple(blobs), left, right)
-    return Analysis(Command.MIDDLE, 0.5, None, tuple(blobs))
+        return Analysis(
+            command, round(confidence, 3), None, tuple(blobs), left, right, round(width_m, 3)
+        )
+    return Analysis(Command.MIDDLE, 0.5, None, tuple(blobs), None, None, round(width_m, 3))
 
 
-def _free_intervals(occupied: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    gaps, u = [], 0.0
-    for lo, hi in sorted(occupied):
-        if lo > u:
-            gaps.append((u, min(lo, 1.0)))
-        u = max(u, hi)
-    if u < 1.0:
-        gaps.append((u, 1.0))
-    return [(lo, hi) for lo, hi in gaps if hi > lo]
+def _view_interval(hallway: Hallway, ground: GroundCamera, along_m: float) -> tuple[float, float]:
+    """The lateral interval (from the centre line) the camera sees at this distance."""
+    left_edge, right_edge = ground.edge_angles()
+    center = hallway.center_m
+    bounds = []
+    for bearing in (right_edge, left_edge):
+        angle = bearing - hallway.heading_rad
+        if abs(angle) >= math.pi / 2 - 1e-3:
+            bounds.append(math.copysign(math.inf, angle))
+        else:
+            bounds.append(along_m * math.tan(angle) - center)
+    return bounds[0], bounds[1]
+
+
+def _covered(occupied: list[tuple[float, float]], lo_m: float, hi_m: float) -> float:
+    free = sum(hi - lo for lo, hi in _free_intervals(occupied, lo_m, hi_m))
+    return (hi_m - lo_m) - free
+
+
+def _free_intervals(
+    occupied: list[tuple[float, float]], lo_m: float, hi_m: float
+) -> list[tuple[float, float]]:
+    gaps, y = [], lo_m
+    for a, b in sorted(occupied):
+        if a > y:
+            gaps.append((y, min(a, hi_m)))
+        y = max(y, b)
+    if y < hi_m:
+        gaps.append((y, hi_m))
+    return [(a, b) for a, b in gaps if b > a]

@@ -3,9 +3,12 @@
 Drives the expert (following the oracle) through each scenario, samples frames, JPEG-encodes
 them as the car would, and runs the vision analysis. Frames are scored in two groups:
 `decide` (the next blocking group's near edge is 0.3-3.0 m ahead: LEFT or RIGHT matters) and
-`middle` (no blocking group within the oracle's look-ahead). `--json` adds one JSON line.
+`middle` (no blocking group within the oracle's look-ahead). `--lighting dim,backlight` runs
+the same drives under other lighting presets too (rows per preset). `--json` adds one JSON
+line; it also reports the analysis time per frame.
 
     python bench/vision_agreement.py [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
+                                     [--lighting normal,dim,backlight]
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import collections
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +32,11 @@ from phone_side.sim import oracle as sim_oracle
 DECIDE_M = (0.3, 3.0)
 
 
-def samples(scenario: str, seed: int, every: int) -> Any:
+def samples(scenario: str, seed: int, every: int, lighting: str | None = None) -> Any:
     """(category, oracle command, RGB as the server decodes it) along one expert drive."""
-    with HallwaySim(load_scenario(scenario), seed=seed, width=320, height=160) as sim:
+    with HallwaySim(
+        load_scenario(scenario), seed=seed, width=320, height=160, lighting=lighting
+    ) as sim:
         sim.reset()
         expert = Expert(sim, "oracle")
         step = 0
@@ -55,24 +61,43 @@ def samples(scenario: str, seed: int, every: int) -> Any:
             yield category, sim.oracle_command(), rgb
 
 
-def measure(scenarios: list[str], seeds: int, every: int) -> dict[str, Any]:
-    counts: dict[tuple[str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
-    for scenario in scenarios:
-        for seed in range(seeds):
-            for category, truth, rgb in samples(scenario, seed, every):
-                cell = counts[(scenario, category)]
-                cell[0] += analyse(rgb).command is truth
-                cell[1] += 1
-    rows = [
-        {"scenario": s, "frames": c, "category": k, "agree": a, "rate": round(a / c, 3)}
-        for (s, k), (a, c) in sorted(counts.items())
+def measure(
+    scenarios: list[str], seeds: int, every: int, lightings: tuple[str, ...] = ("normal",)
+) -> dict[str, Any]:
+    counts: dict[tuple[str, str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
+    seconds, analysed = 0.0, 0
+    for lighting in lightings:
+        for scenario in scenarios:
+            for seed in range(seeds):
+                for category, truth, rgb in samples(scenario, seed, every, lighting):
+                    start = time.perf_counter()
+                    command = analyse(rgb).command
+                    seconds += time.perf_counter() - start
+                    analysed += 1
+                    cell = counts[(lighting, scenario, category)]
+                    cell[0] += command is truth
+                    cell[1] += 1
+    rows: list[dict[str, Any]] = [
+        {
+            "lighting": light,
+            "scenario": s,
+            "frames": c,
+            "category": k,
+            "agree": a,
+            "rate": round(a / c, 3),
+        }
+        for (light, s, k), (a, c) in sorted(counts.items())
     ]
-    totals = {}
-    for category in ("decide", "middle"):
-        agree = sum(r["agree"] for r in rows if r["category"] == category)
-        frames = sum(r["frames"] for r in rows if r["category"] == category)
-        totals[category] = round(agree / frames, 3) if frames else None
-    return {"rows": rows, "totals": totals, "seeds": seeds, "every": every}
+    totals: dict[str, dict[str, float | None]] = {}
+    for lighting in lightings:
+        totals[lighting] = {}
+        for category in ("decide", "middle"):
+            picked = [r for r in rows if r["category"] == category and r["lighting"] == lighting]
+            frames = sum(r["frames"] for r in picked)
+            agree = sum(r["agree"] for r in picked)
+            totals[lighting][category] = round(agree / frames, 3) if frames else None
+    ms = round(1000 * seconds / max(analysed, 1), 2)
+    return {"rows": rows, "totals": totals, "seeds": seeds, "every": every, "ms_per_frame": ms}
 
 
 def main() -> int:
@@ -80,13 +105,20 @@ def main() -> int:
     parser.add_argument("--scenarios", default="S010,S110,S011,zigzag")
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--every", type=int, default=3, help="sample every Nth control step")
+    parser.add_argument("--lighting", default="normal", help="comma-separated lighting presets")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    result = measure(args.scenarios.split(","), args.seeds, args.every)
-    print(f"{'scenario':>18} {'category':>8} {'frames':>6} {'agree':>6}")
+    lightings = tuple(args.lighting.split(","))
+    result = measure(args.scenarios.split(","), args.seeds, args.every, lightings)
+    print(f"{'lighting':>9} {'scenario':>18} {'category':>8} {'frames':>6} {'agree':>6}")
     for row in result["rows"]:
-        print(f"{row['scenario']:>18} {row['category']:>8} {row['frames']:>6} {row['rate']:>6.3f}")
-    print(f"all: decide {result['totals']['decide']}, middle {result['totals']['middle']}")
+        print(
+            f"{row['lighting']:>9} {row['scenario']:>18} {row['category']:>8} "
+            f"{row['frames']:>6} {row['rate']:>6.3f}"
+        )
+    for lighting, total in result["totals"].items():
+        print(f"{lighting}: decide {total['decide']}, middle {total['middle']}")
+    print(f"analysis: {result['ms_per_frame']} ms per frame")
     if args.json:
         print(json.dumps(result))
     return 0

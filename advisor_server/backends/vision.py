@@ -1,6 +1,6 @@
 """The weight-free baseline: OpenCV free-space analysis (`advisor_server.freespace`).
 
-The embedded default: no model, no GPU, about a millisecond a frame, and a fallback when the
+The embedded default: no model, no GPU, about 2 ms a frame, and a fallback when the
 model is down. Runs on worker threads (OpenCV releases the GIL).
 """
 

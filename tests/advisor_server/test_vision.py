@@ -13,6 +13,7 @@ from advisor_server.backends import AdviceRequest
 from advisor_server.backends.vision import VisionBackend
 from advisor_server.freespace import analyse
 from advisor_server.imaging import decode_jpeg, encode_jpeg
+from shared import Command
 
 pytest.importorskip("pybullet")
 
@@ -62,9 +63,27 @@ def test_blank_and_noise_frames_do_not_crash() -> None:
         assert (result.command is None) == (result.reason is not None)
 
 
-@pytest.mark.xfail(reason="below the issue's 95 % target today; see docs/advisor.md", strict=True)
 def test_agrees_with_the_oracle_where_it_matters(sim_frames: list) -> None:
     decide = [(truth, rgb) for category, truth, rgb in sim_frames if category == "decide"]
     agree = sum(analyse(rgb).command is truth for truth, rgb in decide)
     assert len(decide) >= 20
     assert agree / len(decide) >= 0.95
+
+
+def test_says_middle_when_nothing_blocks(sim_frames: list) -> None:
+    """Past the obstacles the end wall (floor-coloured, no baseboard) and the bins along the
+    walls are not a group to pass."""
+    middle = [rgb for category, _, rgb in sim_frames if category == "middle"]
+    agree = sum(analyse(rgb).command is Command.MIDDLE for rgb in middle)
+    assert len(middle) >= 10
+    assert agree / len(middle) >= 0.9
+
+
+def test_reports_the_geometry_it_decided_on(sim_frames: list) -> None:
+    _, truth, rgb = next(f for f in sim_frames if f[0] == "decide")
+    result = analyse(rgb)
+    assert result.command is truth
+    assert result.left_gap_m is not None and result.right_gap_m is not None
+    assert result.hallway_width_m is not None and 1.5 < result.hallway_width_m < 4.0
+    assert result.blobs
+    assert truth.value in result.explain()
