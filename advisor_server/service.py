@@ -27,6 +27,7 @@ from advisor_server.stats import ServerStats
 from advisor_server.vehicles import Vehicles
 from shared import (
     MAX_REASONING_CHARS,
+    Command,
     Frame,
     Instruction,
     ProtocolError,
@@ -292,7 +293,7 @@ class AdvisorServer:
 
     def _advice_of(self, task: asyncio.Task[Advice]) -> Advice:
         try:
-            return task.result()
+            advice = task.result()
         except BackendError as err:
             self.stats.backend_errors.inc(reason=err.reason)
             self._warn.warn(f"backend:{err.reason}", f"backend error: {err}")
@@ -304,6 +305,12 @@ class AdvisorServer:
             self.stats.backend_errors.inc(reason=reason)
             self._warn.warn(reason, f"backend raised {type(err).__name__}: {err}")
             return Advice(None, f"backend error: {type(err).__name__}", reason)
+        problem = _invalid_advice(advice)
+        if problem is not None:  # a backend bug: one nil answer, counted, never a crash
+            self.stats.backend_errors.inc(reason="bad_advice")
+            self._warn.warn("bad_advice", f"backend gave an invalid answer: {problem}")
+            return Advice(None, f"backend gave an invalid answer: {problem}", "bad_advice")
+        return advice
 
     def _instruction(
         self, vehicle: str, seq: int, t_capture_ns: int, raw: RawFrame | None, advice: Advice
@@ -369,6 +376,24 @@ class AdvisorServer:
             "instructions": self.stats.instructions.by_label("command"),
             "vehicles": vehicles,
         }
+
+
+def _invalid_advice(advice: object) -> str | None:
+    """What is wrong with a backend's answer, or None when it can become an Instruction."""
+    if not isinstance(advice, Advice):
+        return f"not an Advice but {type(advice).__name__}"
+    if advice.command is not None and not isinstance(advice.command, Command):
+        return f"command {advice.command!r:.40} is not a Command"
+    if not isinstance(advice.text, str):
+        return f"text is {type(advice.text).__name__}, not str"
+    if advice.reason is not None and not isinstance(advice.reason, str):
+        return f"reason is {type(advice.reason).__name__}, not str"
+    confidence = advice.confidence
+    if confidence is not None and (
+        type(confidence) not in (int, float) or not 0.0 <= confidence <= 1.0
+    ):
+        return f"confidence {confidence!r:.40} is not a number in 0..1"
+    return None
 
 
 def _bounded(text: str) -> str:
