@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import add_json_flag, emit_json, percentiles_ms, print_table
 from shared import Frame, Keys, SessionConfig, decode_as, encode, open_session
-from tests.conftest import free_tcp_port
+from tests.conftest import free_tcp_port, wait_until
 
 TARGET_JPEG_BYTES = 40_000
 WARMUP = 50
@@ -82,8 +82,10 @@ def measure_zenoh(count: int, jpeg: bytes) -> tuple[list[int], list[int]]:
         server.declare_subscriber(keys.frame("raw"), receiver("raw"))
         codec_pub = car.declare_publisher(keys.frame("codec"))
         raw_pub = car.declare_publisher(keys.frame("raw"))
-        _wait(lambda: codec_pub.matching_status.matching and raw_pub.matching_status.matching,
-              "subscribers never matched")  # fmt: skip
+        if not wait_until(
+            lambda: codec_pub.matching_status.matching and raw_pub.matching_status.matching
+        ):
+            raise RuntimeError("subscribers never matched")  # fmt: skip
         for seq in range(count + WARMUP):
 
             def put_frame(seq: int = seq) -> None:
@@ -114,7 +116,8 @@ def measure_http(count: int, jpeg: bytes) -> list[int]:
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
-    _wait(lambda: server.started, "uvicorn did not start")
+    if not wait_until(lambda: server.started, timeout_s=10):
+        raise RuntimeError("uvicorn did not start")
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}") as client:
             for _ in range(count + WARMUP):
@@ -124,14 +127,6 @@ def measure_http(count: int, jpeg: bytes) -> list[int]:
         server.should_exit = True
         thread.join(10)
     return latencies[WARMUP:]
-
-
-def _wait(predicate: Callable[[], bool], message: str, timeout_s: float = 10) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise RuntimeError(message)
-        time.sleep(0.01)
 
 
 def main() -> None:

@@ -136,7 +136,10 @@ class ZenohLink:
         return _drain(self._controls, CONTROL_RING)
 
     def close(self) -> None:
+        """Stop the worker and undeclare everything; a second call does nothing."""
         with self._cond:
+            if self._closing:
+                return
             self._closing = True
             self._cond.notify()
         self._worker.join(timeout=5.0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
 
 import numpy as np
 
@@ -41,22 +40,18 @@ class FakeAction:
 
 
 class FakePolicy:
-    """Steers by the instruction's row (LEFT -0.5, MIDDLE 0, RIGHT +0.5), throttle 0.8; its
-    own class head always says MIDDLE."""
+    """Steers by the instruction's row (LEFT -steer, MIDDLE 0, RIGHT +steer) at a fixed
+    throttle; its own class head always says MIDDLE; records every instruction it was given."""
 
-    STEERING: ClassVar[dict[Command, float]] = {
-        Command.LEFT: -0.5,
-        Command.MIDDLE: 0.0,
-        Command.RIGHT: 0.5,
-    }
-
-    def __init__(self) -> None:
+    def __init__(self, steer: float = 0.5, throttle: float = 0.8) -> None:
+        self.steering = {Command.LEFT: -steer, Command.MIDDLE: 0.0, Command.RIGHT: steer}
+        self.throttle = throttle
         self.calls: list[Command | None] = []
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None) -> FakeAction:
         self.calls.append(instruction)
         command = instruction or Command.MIDDLE
-        return FakeAction(self.STEERING[command], 0.8, command)
+        return FakeAction(self.steering[command], self.throttle, command)
 
 
 class FakeCamera:

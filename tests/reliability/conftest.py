@@ -10,7 +10,6 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -20,7 +19,8 @@ from phone_side.control_loop import ControlLoop, LoopConfig, TickReport
 from phone_side.evaluation.server_process import ServerProcess, free_local_endpoint
 from phone_side.platforms import SimPlatform
 from phone_side.watchdog import WatchdogConfig
-from shared import Command, Mode, MonotonicClock, SessionConfig, open_session
+from shared import Mode, MonotonicClock, SessionConfig, open_session
+from tests.car.helpers import FakePolicy
 
 RATE_HZ = 30.0
 # A tick is "on time" when it starts at most this long after it was due (previous tick + one
@@ -31,32 +31,6 @@ RATE_HZ = 30.0
 ON_TIME_TOLERANCE_S = 0.100
 MAX_GAP_S = 0.5  # no tick may start later than this after the previous one
 MAX_AGE_S = 1.0
-
-
-@dataclass(frozen=True)
-class CreepAction:
-    steering: float
-    throttle: float
-    command: Command
-
-
-class CreepPolicy:
-    """Creeps forward (0.05 m/s) so a run never reaches the cone; steers a little by the row
-    of V in use; records every instruction it was given. Its own class head says MIDDLE."""
-
-    STEERING: ClassVar[dict[Command, float]] = {
-        Command.LEFT: -0.05,
-        Command.MIDDLE: 0.0,
-        Command.RIGHT: 0.05,
-    }
-
-    def __init__(self) -> None:
-        self.calls: list[Command | None] = []
-
-    def act(self, image_rgb: np.ndarray, instruction: Command | None) -> CreepAction:
-        self.calls.append(instruction)
-        command = instruction or Command.MIDDLE
-        return CreepAction(self.STEERING[command], 0.05, command)
 
 
 @dataclass
@@ -110,7 +84,8 @@ class SimCar:
         )
         self.link = ZenohLink(session, vehicle, jpeg_quality=70)
         self._exit.callback(self.link.close)
-        self.policy = CreepPolicy()
+        # Creeps forward (0.05 m/s) so a run never reaches the cone.
+        self.policy = FakePolicy(steer=0.05, throttle=0.05)
         self.loop = ControlLoop(
             LoopConfig(
                 vehicle=vehicle,

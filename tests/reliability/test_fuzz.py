@@ -33,7 +33,7 @@ from shared import (
     ProtocolError,
     decode_as,
 )
-from tests.conftest import Loopback
+from tests.conftest import Loopback, wait_until
 from tests.reliability.conftest import FastCar
 from tests.reliability.fuzz import Case, car_reason, frame_cases, instruction_cases
 
@@ -61,15 +61,6 @@ class RightBackend:
 
     async def close(self) -> None:
         return None
-
-
-def _wait(predicate, timeout_s: float = 10.0) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.001)
-    return True
 
 
 class Rig:
@@ -130,7 +121,7 @@ class Rig:
 def rig(loopback: Loopback) -> Iterator[Rig]:
     the_rig = Rig(loopback)
     try:
-        assert _wait(lambda: all(c.log.last_mode() is Mode.ADVISED for c in the_rig.cars), 10)
+        assert wait_until(lambda: all(c.log.last_mode() is Mode.ADVISED for c in the_rig.cars), 10)
         yield the_rig
     finally:
         the_rig.close()
@@ -194,9 +185,11 @@ def fuzz_server(rig: Rig, count: int, seed: int) -> dict[str, object]:
         kinds[case.kind] += 1
         sent += 1
         if sent % BATCH == 0 or sent == count:
-            assert _wait(lambda n=sent: counted() >= n), f"server counted {counted()} of {sent}"
+            assert wait_until(lambda n=sent: counted() >= n, 10, 0.001), (
+                f"server counted {counted()} of {sent}"
+            )
     elapsed_s = time.monotonic() - t0
-    assert _wait(lambda: counted() == sent)
+    assert wait_until(lambda: counted() == sent, 10, 0.001)
     got = collections.Counter(stats.frames_dropped.by_label("reason"))
     got.subtract(before)
     got_reasons = {r: int(v) for r, v in got.items() if v and r != "superseded"}
@@ -244,7 +237,9 @@ def fuzz_car(rig: Rig, count: int, seed: int) -> dict[str, object]:
             kinds[case.kind] += 1
             sent += 1
             if sent % BATCH == 0 or sent == count:
-                assert _wait(lambda n=sent: counted() >= n), f"car counted {counted()} of {sent}"
+                assert wait_until(lambda n=sent: counted() >= n, 10, 0.001), (
+                    f"car counted {counted()} of {sent}"
+                )
     finally:
         publisher.undeclare()
     elapsed_s = time.monotonic() - t0
