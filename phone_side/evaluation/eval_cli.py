@@ -12,6 +12,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -148,6 +149,7 @@ def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResul
     one, then run every batch over the worker processes."""
     from tqdm import tqdm
 
+    from phone_side.evaluation.journal import Journal
     from phone_side.evaluation.runner import run_batches
     from phone_side.evaluation.server_process import ServerProcess, free_local_endpoint
 
@@ -178,11 +180,34 @@ def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResul
             if endpoints
             else None
         )
-        total = sum(len(b.seeds) for b in batches)
+        journal = Journal(args.out / "trials.jsonl") if args.out is not None else None
+        results = [_by_seed(journal.done(b).values()) if journal else [] for b in batches]
+        pending = []  # (index in batches, batch, seeds still to run)
+        for index, batch in enumerate(batches):
+            seen = {result.seed for result in results[index]}
+            seeds = tuple(seed for seed in batch.seeds if seed not in seen)
+            if seeds:
+                pending.append((index, batch, seeds))
+        if journal is not None and any(results):
+            print(f"resuming: {sum(map(len, results))} trials already in {journal.path}")
+        total = sum(len(seeds) for _, _, seeds in pending)
+
+        def record(position: int, result: TrialResult) -> None:
+            progress.update()
+            if journal is not None:
+                journal.append(pending[position][1], result)
+
         with tqdm(total=total, unit="trial", disable=args.no_progress) as progress:
-            return run_batches(
-                [(b.settings, b.seeds) for b in batches],
+            fresh = run_batches(
+                [(batch.settings, seeds) for _, batch, seeds in pending],
                 session=session,
-                workers=min(args.workers, total),
-                on_result=lambda _batch, _result: progress.update(),
+                workers=max(1, min(args.workers, total)),
+                on_result=record,
             )
+        for (index, _, _), batch_results in zip(pending, fresh, strict=True):
+            results[index] = _by_seed([*results[index], *batch_results])
+        return results
+
+
+def _by_seed(results: Iterable[TrialResult]) -> list[TrialResult]:
+    return sorted(results, key=lambda result: result.seed)

@@ -58,6 +58,8 @@ def run_batches(
     """Results per batch, in seed order. `session` connects workers to the advisor (None when
     no batch is advised). With `workers` 1 everything runs in this process."""
     results: list[list[TrialResult]] = [[] for _ in batches]
+    if not batches:
+        return results
     for item in _execute(plan(batches), session, workers):
         if isinstance(item, Failed):
             raise RuntimeError(f"evaluation worker failed: {item.error}")
