@@ -74,7 +74,7 @@ class SessionConfig:
         if self.json5_file is not None:
             try:
                 config = zenoh.Config.from_file(str(self.json5_file))
-            except Exception as err:  # zenoh raises its own ZError for any invalid file
+            except zenoh.ZError as err:
                 raise ConfigError(f"cannot read zenoh config {self.json5_file}: {err}") from err
         else:
             config = zenoh.Config()
