@@ -57,7 +57,7 @@ class TransformersBackend:
             self._model = model.to(self._device)  # type: ignore[arg-type]
         except (OSError, ValueError) as err:
             raise ConfigError(f"cannot load a model from {self.model_dir}: {err}") from err
-        self._model.eval()
+        self._model.train(False)
 
     async def advise(self, request: AdviceRequest) -> Advice:
         text = await self._threads.run(lambda: self._generate(request.prompt, request.rgb))

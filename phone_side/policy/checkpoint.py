@@ -52,7 +52,7 @@ class Checkpoint:
                 f"weights do not fit the model: missing {result.missing_keys}, "
                 f"unexpected {result.unexpected_keys}"
             )
-        return net.eval()
+        return net.train(False)
 
 
 def save_checkpoint(path: str | Path, ckpt: Checkpoint) -> None:

@@ -62,7 +62,7 @@ def export_policy(
     if fmt not in _SUFFIX:
         raise ValueError(f"format must be torchscript or onnx, got {fmt!r}")
     ckpt = load_checkpoint(model_path)
-    wrapper = ExportedPolicy(ckpt.build()).eval()
+    wrapper = ExportedPolicy(ckpt.build()).train(False)
     h, w = ckpt.model_config.image_hw
     images = _probe_images(h, w)
     out_path = Path(out) if out is not None else Path(model_path).with_suffix(_SUFFIX[fmt])

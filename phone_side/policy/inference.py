@@ -52,7 +52,7 @@ class DrivingPolicy:
         if choose not in ("argmax", "sample"):
             raise ValueError(f"choose must be 'argmax' or 'sample', got {choose!r}")
         torch.set_num_threads(threads)
-        self.net = net.eval()
+        self.net = net.train(False)  # inference mode: dropout off
         self.profile = profile
         self.choose = choose
         self.checkpoint = checkpoint

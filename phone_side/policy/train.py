@@ -150,7 +150,7 @@ def make_batch(
 @torch.inference_mode()
 def evaluate(net: PolicyNet, s: Samples, k: float, batch_size: int) -> dict[str, float]:
     """Offline metrics: the loss, class accuracy, and action MSE of each class's own row of V."""
-    net.eval()
+    net.train(False)
     sums: dict[str, float] = {"loss": 0.0, "correct": 0.0}
     per_class = np.zeros((3, 3))  # rows: class; cols: count, steer sq err, throttle sq err
     rng = np.random.default_rng(0)
