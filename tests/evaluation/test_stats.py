@@ -11,8 +11,11 @@ def test_wilson_interval_matches_hand_computed_values() -> None:
     assert low == pytest.approx(0.2459, abs=1e-4)
     assert high == pytest.approx(0.5768, abs=1e-4)
     low, high = wilson_interval(30, 30)
-    assert high == pytest.approx(1.0) and low == pytest.approx(0.8865, abs=1e-4)
+    assert high == 1.0 and low == pytest.approx(0.8865, abs=1e-4)
     assert wilson_interval(0, 30)[0] == 0.0
+    for successes in range(31):  # the rate always lies inside its interval
+        low, high = wilson_interval(successes, 30)
+        assert low <= successes / 30 <= high
     with pytest.raises(ValueError):
         wilson_interval(3, 0)
 
