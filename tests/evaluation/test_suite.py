@@ -1,0 +1,37 @@
+"""The suites: the paper's matrix and the tuning variants, built from the CLI's arguments."""
+
+from __future__ import annotations
+
+import argparse
+
+from phone_side.cli import build_parser
+from phone_side.evaluation.suite import paper_suite, tuning_suite
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    return build_parser().parse_args(["eval", *argv])
+
+
+def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
+    batches = paper_suite(_args("--suite", "paper"))
+    assert len(batches) == 7 * 3 + 2 * 6
+    assert all(len(b.seeds) == 30 for b in batches)
+    zigzag = {b.name: b for b in batches if b.settings.scenario == "zigzag"}
+    assert zigzag["zigzag none"].settings.advisor == "none"
+    late = zigzag["zigzag oracle latency 8s"].settings
+    assert (late.latency_s, late.max_age_s, late.advisor) == (8.0, 9.0, "server")
+    # Each started advisor answers under its own prefix, so two backends never both answer.
+    assert late.key_prefix == "eval/oracle"
+    assert zigzag["zigzag vision"].settings.key_prefix == "eval/vision"
+
+
+def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting() -> None:
+    batches = {
+        b.name.rsplit("2s ", 1)[1]: b.settings for b in tuning_suite(_args("--suite", "tuning"))
+    }
+    naive = batches["naive"]
+    assert (naive.latency_s, naive.inflight, naive.fallback_throttle_scale) == (2.0, 1, 1.0)
+    assert (
+        batches["inflight 4"].inflight == 4 and batches["inflight 4"].max_age_s == naive.max_age_s
+    )
+    assert batches["slow-down 0.5"].fallback_throttle_scale == 0.5
