@@ -13,7 +13,6 @@ freshly initialised policy of the default size stands in, and the output says so
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import threading
@@ -25,6 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.report import add_json_flag, emit_json
 from phone_side.advisor_link import ZenohLink
 from phone_side.cameras import CameraFrame
 from phone_side.control_loop import ControlLoop, LoopConfig, TickReport
@@ -92,7 +92,7 @@ def main() -> int:
     parser.add_argument("--ticks", type=int, default=300)
     parser.add_argument("--rate", type=float, default=30.0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (drive's default)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object last")
+    add_json_flag(parser)
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
 
@@ -156,8 +156,7 @@ def main() -> int:
         f"{result['deadlines_missed']} deadlines missed in {len(reports)} ticks; "
         f"{frames_published} frames published; {result['stopped_ticks']} ticks stopped"
     )
-    if args.json:
-        print(json.dumps(result))
+    emit_json(args, result)
     return 0
 
 

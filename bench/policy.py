@@ -12,12 +12,16 @@ logs its end-to-end figure per epoch).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.report import add_json_flag, emit_json
 from phone_side.policy.loss import policy_loss
 from phone_side.policy.model import PolicyNet
 from phone_side.policy.vit import SIZES
@@ -70,7 +74,7 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=100, help="timed forward calls per size")
     parser.add_argument("--batch", type=int, default=32, help="training batch size")
     parser.add_argument("--train-steps", type=int, default=5)
-    parser.add_argument("--json", action="store_true", help="print one JSON object last")
+    add_json_flag(parser)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -111,8 +115,7 @@ def main() -> None:
         "torch": torch.__version__,
         "sizes": rows,
     }
-    if args.json:
-        print(json.dumps(result))
+    emit_json(args, result)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ With --json the last line of output is one JSON object with every figure.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -18,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.report import add_json_flag, emit_json
 from phone_side.sim import Expert, HallwaySim
 from phone_side.sim.collect import collect
 
@@ -54,7 +54,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=600, help="steps timed per scenario")
     parser.add_argument("--routes", type=int, default=60, help="routes to collect (0: skip)")
-    parser.add_argument("--json", action="store_true", help="end with one JSON line")
+    add_json_flag(parser)
     args = parser.parse_args()
 
     figures: dict[str, object] = {"step": {}}
@@ -86,8 +86,7 @@ def main() -> int:
             f"({summary.frames / summary.seconds:.0f} frames/s), "
             f"{len(summary.failed)} failed"
         )
-    if args.json:
-        print(json.dumps(figures))
+    emit_json(args, figures)
     return 0
 
 

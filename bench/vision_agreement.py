@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import math
 import sys
 import time
@@ -26,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from advisor_server.freespace import analyse
 from advisor_server.imaging import decode_jpeg, encode_jpeg
+from bench.report import add_json_flag, emit_json
 from phone_side.sim import Expert, HallwaySim, load_scenario
 from phone_side.sim import oracle as sim_oracle
 
@@ -106,7 +106,7 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--every", type=int, default=3, help="sample every Nth control step")
     parser.add_argument("--lighting", default="normal", help="comma-separated lighting presets")
-    parser.add_argument("--json", action="store_true")
+    add_json_flag(parser)
     args = parser.parse_args()
     lightings = tuple(args.lighting.split(","))
     result = measure(args.scenarios.split(","), args.seeds, args.every, lightings)
@@ -119,8 +119,7 @@ def main() -> int:
     for lighting, total in result["totals"].items():
         print(f"{lighting}: decide {total['decide']}, middle {total['middle']}")
     print(f"analysis: {result['ms_per_frame']} ms per frame")
-    if args.json:
-        print(json.dumps(result))
+    emit_json(args, result)
     return 0
 
 
