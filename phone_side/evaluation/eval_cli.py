@@ -83,6 +83,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="F",
         help="throttle scale while no fresh instruction is held (1)",
     )
+    parser.add_argument(
+        "--max-throttle", type=float, default=1.0, metavar="T", help="throttle cap (1)"
+    )
     parser.add_argument("--policy", metavar="PATH", help="policy checkpoint (shipped default)")
     parser.add_argument("--seed", type=int, default=0, help="first trial's seed (0)")
     parser.add_argument(

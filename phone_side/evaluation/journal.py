@@ -4,16 +4,35 @@ interrupted loses nothing and a rerun with the same output folder does only what
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import json
 from pathlib import Path
 
 from phone_side.evaluation.stats import TrialResult
 from phone_side.evaluation.suite import Batch
+from phone_side.policy.inference import DEFAULT_MODEL_PATH
+from phone_side.sim.scenario import scenario_path
 
 
 def batch_key(batch: Batch) -> str:
-    """Name and every setting: a changed setting is a different batch, never mixed in."""
-    return batch.name + " " + json.dumps(batch.settings.to_json(), sort_keys=True)
+    """Name, every setting, and what the scenario and policy files hold: a changed setting or
+    an edited file is a different batch, never mixed in."""
+    settings = batch.settings
+    policy = Path(settings.policy) if settings.policy is not None else DEFAULT_MODEL_PATH
+    files = {"scenario": _digest(scenario_path(settings.scenario)), "policy": _digest(policy)}
+    return batch.name + " " + json.dumps({**settings.to_json(), "files": files}, sort_keys=True)
+
+
+def _digest(path: Path) -> str:
+    stat = path.stat()
+    return _digest_of(path.resolve(), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.cache
+def _digest_of(path: Path, mtime_ns: int, size: int) -> str:
+    """SHA-256 prefix of a file, computed once per version of it (mtime and size)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
 class Journal:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass, replace
 
 from phone_side.evaluation.trial import TrialSettings
@@ -36,6 +37,7 @@ def _base(args: argparse.Namespace, scenario: str) -> TrialSettings:
         inflight=args.inflight,
         advise_hz=args.advise_hz,
         fallback_throttle_scale=args.fallback_throttle_scale,
+        max_throttle=args.max_throttle,
         policy=args.policy,
     )
 
@@ -83,24 +85,33 @@ def paper_suite(args: argparse.Namespace) -> list[Batch]:
 
 
 def tuning_suite(args: argparse.Namespace) -> list[Batch]:
-    """At a latency where the naive setting suffers (--latency, 2 s if not given), what the
-    design allows: frames in flight, a fallback slow-down, and the instruction max age."""
+    """At a latency where the naive setting fails (--latency, 2 s if not given), what the
+    design allows: frames in flight (up to a full pipeline, latency x frame rate), a slow-down
+    while no fresh instruction is held, a speed cap, and the instruction max age."""
     latency_s = args.latency or 2.0
     naive = replace(
         _base(args, "zigzag"),
         latency_s=latency_s,
         inflight=1,
         fallback_throttle_scale=1.0,
+        max_throttle=1.0,
         max_age_s=default_max_age_s(latency_s),
     )
+    pipeline = max(1, math.ceil(latency_s * naive.advise_hz))
     variants = {"naive": naive}
-    for inflight in (2, 4, 8):
+    for inflight in sorted({4, 8, pipeline}):
         variants[f"inflight {inflight}"] = replace(naive, inflight=inflight)
-    for scale in (0.5, 0.25):
+    for scale in (0.5, 0.25, 0.0):
         variants[f"slow-down {scale:g}"] = replace(naive, fallback_throttle_scale=scale)
-    for max_age_s in (latency_s + 0.5, latency_s + 3.0, latency_s + 10.0):
+    for cap in (0.75, 0.5):
+        variants[f"speed cap {cap:g}"] = replace(naive, max_throttle=cap)
+    for max_age_s in (latency_s + 0.5, latency_s + 3.0):
         variants[f"max age {max_age_s:g}s"] = replace(naive, max_age_s=max_age_s)
-    variants["inflight 4 + slow-down 0.5"] = replace(naive, inflight=4, fallback_throttle_scale=0.5)
+    pipelined = replace(naive, inflight=pipeline)
+    variants[f"inflight {pipeline} + speed cap 0.75"] = replace(pipelined, max_throttle=0.75)
+    variants[f"inflight {pipeline} + slow-down 0.5"] = replace(
+        pipelined, fallback_throttle_scale=0.5
+    )
     backend = args.backend
     return [
         _batch(f"zigzag {backend} latency {latency_s:g}s {label}", settings, backend, args)

@@ -33,6 +33,7 @@ class TrialSettings:
     inflight: int = 1
     advise_hz: float = 10.0
     fallback_throttle_scale: float = 1.0
+    max_throttle: float = 1.0  # a speed cap: less distance driven per second of latency
     rate_hz: float = 30.0
     jpeg_quality: int = 80
     policy: str | None = None  # checkpoint path; None = the shipped default
@@ -103,6 +104,7 @@ class Driver:
             inflight=settings.inflight,
             max_age_s=settings.max_age_s,
             fallback_throttle_scale=settings.fallback_throttle_scale,
+            max_throttle=settings.max_throttle,
         )
         self.loop = ControlLoop(
             config,

@@ -185,8 +185,8 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.json"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in name ("S010", "zigzag") or a path to a JSON file -> validated Scenario."""
+def scenario_path(name_or_path: str | Path) -> Path:
+    """The JSON file of a built-in name ("S010", "zigzag") or of a path."""
     path = Path(name_or_path)
     builtin = SCENARIO_DIR / f"{name_or_path}.json"
     if not path.suffix and builtin.is_file():
@@ -196,6 +196,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             f"{name_or_path}: no such scenario file or built-in (built-ins: "
             f"{', '.join(builtin_scenarios())})"
         )
+    return path
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in name ("S010", "zigzag") or a path to a JSON file -> validated Scenario."""
+    path = scenario_path(name_or_path)
     try:
         data = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:

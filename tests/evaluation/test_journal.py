@@ -9,6 +9,7 @@ from phone_side.evaluation.journal import Journal
 from phone_side.evaluation.stats import TrialResult
 from phone_side.evaluation.suite import Batch
 from phone_side.evaluation.trial import TrialSettings
+from phone_side.sim.scenario import SCENARIO_DIR
 
 BATCH = Batch("zigzag oracle", TrialSettings("zigzag", advisor="server"), (0, 1, 2), "oracle")
 
@@ -31,3 +32,14 @@ def test_a_damaged_journal_names_its_line(tmp_path: Path) -> None:
         out.write('{"batch": "x", "result": {"seed": 1}}\n')
     with pytest.raises(ValueError, match=r"trials\.jsonl:2"):
         Journal(path)
+
+
+def test_an_edited_scenario_file_is_a_different_batch(tmp_path: Path) -> None:
+    scene = tmp_path / "scene.json"
+    scene.write_text((SCENARIO_DIR / "S010.json").read_text())
+    batch = replace(BATCH, settings=replace(BATCH.settings, scenario=str(scene)))
+    journal = Journal(tmp_path / "trials.jsonl")
+    journal.append(batch, TrialResult(0, "success", "", 7.0, 210, 210))
+    assert set(journal.done(batch)) == {0}
+    scene.write_text(scene.read_text().replace('"x_m": 2.6', '"x_m": 2.9'))
+    assert journal.done(batch) == {}

@@ -35,3 +35,8 @@ def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting()
         batches["inflight 4"].inflight == 4 and batches["inflight 4"].max_age_s == naive.max_age_s
     )
     assert batches["slow-down 0.5"].fallback_throttle_scale == 0.5
+    # A full pipeline keeps one frame per period in flight over the whole latency.
+    assert batches["inflight 20"].inflight == 20
+    assert batches["speed cap 0.5"].max_throttle == 0.5
+    assert batches["inflight 20 + speed cap 0.75"].max_throttle == 0.75
+    assert all(s.scenario == "zigzag" and s.advisor == "server" for s in batches.values())
