@@ -86,3 +86,15 @@ def test_the_fixed_advisor_drives_one_row_of_the_policy(random_policy: Path) -> 
     assert result.advised_ticks >= result.ticks - 2  # answered from the second tick on
     # A frame every 0.1 s, answered at once; a frame is one tick old when it is sent.
     assert max(result.instruction_ages_s) <= 0.1 + 1 / 30 + 1e-6
+
+
+def test_a_speed_cap_limits_every_applied_throttle(random_policy: Path) -> None:
+    def throttles(cap: float) -> list[float]:
+        settings = TrialSettings(scenario="S010", max_throttle=cap, policy=str(random_policy))
+        applied: list[float] = []
+        with Driver(settings, vehicle="capped") as driver:
+            driver.run(0, on_tick=lambda report: applied.append(report.decision.throttle))
+        return applied
+
+    assert max(throttles(1.0)) > 0.25  # the policy asks for more than the cap
+    assert 0 < max(throttles(0.25)) <= 0.25
