@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -54,16 +55,17 @@ def markdown_table(batches: Sequence[Batch], summaries: Sequence[Summary]) -> st
 def write_suite_outputs(
     out: Path, batches: Sequence[Batch], summaries: Sequence[Summary], payload: dict[str, Any]
 ) -> None:
+    """results.json, results.md, and a plot: success against latency where batches differ in
+    latency only (the paper suite's sweep), else success per setting (the tuning suite)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(payload, indent=2))
     (out / "results.md").write_text(markdown_table(batches, summaries))
-    sweep = [
-        (batch, summary)
-        for batch, summary in zip(batches, summaries, strict=True)
-        if "latency" in batch.name and batch.settings.scenario == "zigzag"
-    ]
-    if sweep:
+    pairs = list(zip(batches, summaries, strict=True))
+    sweep = [(b, s) for b, s in pairs if "latency" in b.name and b.settings.scenario == "zigzag"]
+    if len({b.settings.latency_s for b, _ in sweep}) > 1:
         plot_latency_sweep(out / "latency.png", sweep)
+    elif len(pairs) > 1:
+        plot_settings(out / "settings.png", pairs)
 
 
 def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> None:
@@ -75,10 +77,10 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
     figure, axes = plt.subplots(figsize=(6, 4))
     for backend in sorted({batch.backend or "none" for batch, _ in sweep}):
         points = sorted(
-            (batch.settings.latency_s, summary)
-            for batch, summary in sweep
-            if (batch.backend or "none") == backend
-        )
+            ((batch.settings.latency_s, summary) for batch, summary in sweep
+             if (batch.backend or "none") == backend),
+            key=lambda point: point[0],
+        )  # fmt: skip
         latencies = [latency for latency, _ in points]
         rates = [summary.success_rate for _, summary in points]
         errors = [
@@ -91,6 +93,41 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
     axes.set_ylim(0, 1.05)
     axes.grid(alpha=0.3)
     axes.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_settings(path: Path, pairs: Sequence[tuple[Batch, Summary]]) -> None:
+    """One bar per batch: success rate with its 95 % interval, the mean time written beside."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [batch.name.split() for batch, _ in pairs]
+    columns = zip(*names, strict=False)  # stops at the shortest name
+    shared = sum(1 for _ in itertools.takewhile(lambda column: len(set(column)) == 1, columns))
+    shared = min(shared, min(len(words) for words in names) - 1)  # every label keeps a word
+    prefix = " ".join(names[0][:shared])
+    labels = [" ".join(words[shared:]) for words in names]
+    rates = [summary.success_rate for _, summary in pairs]
+    errors = [
+        [rate - summary.ci95[0] for rate, (_, summary) in zip(rates, pairs, strict=True)],
+        [summary.ci95[1] - rate for rate, (_, summary) in zip(rates, pairs, strict=True)],
+    ]
+    figure, axes = plt.subplots(figsize=(7, 0.4 * len(pairs) + 1.2))
+    rows = range(len(pairs))
+    axes.barh(rows, rates, xerr=errors, capsize=3, color="tab:blue", alpha=0.8)
+    for row, (_, summary) in zip(rows, pairs, strict=True):
+        if summary.mean_time_s is not None:
+            axes.text(1.04, row, f"{summary.mean_time_s:.1f} s", va="center", fontsize=8)
+    axes.set_yticks(list(rows), labels, fontsize=8)
+    axes.invert_yaxis()
+    axes.set_xlim(0, 1.2)
+    axes.set_xlabel("success rate (95 % CI); right: mean time of the successes")
+    axes.set_title(prefix or "settings", fontsize=9)
+    axes.grid(axis="x", alpha=0.3)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
