@@ -75,10 +75,10 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(figsize=(6, 4))
-    for backend in sorted({batch.backend or "none" for batch, _ in sweep}):
+    for series in sorted({_series(batch) for batch, _ in sweep}):
         points = sorted(
             ((batch.settings.latency_s, summary) for batch, summary in sweep
-             if (batch.backend or "none") == backend),
+             if _series(batch) == series),
             key=lambda point: point[0],
         )  # fmt: skip
         latencies = [latency for latency, _ in points]
@@ -87,7 +87,7 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
             [rate - summary.ci95[0] for rate, (_, summary) in zip(rates, points, strict=True)],
             [summary.ci95[1] - rate for rate, (_, summary) in zip(rates, points, strict=True)],
         ]
-        axes.errorbar(latencies, rates, yerr=errors, marker="o", capsize=3, label=backend)
+        axes.errorbar(latencies, rates, yerr=errors, marker="o", capsize=3, label=series)
     axes.set_xlabel("advisor latency (simulation s)")
     axes.set_ylabel("zigzag success rate (95 % CI)")
     axes.set_ylim(0, 1.05)
@@ -96,6 +96,15 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
+
+
+def _series(batch: Batch) -> str:
+    """A sweep's line: the batch's name without its scenario and latency ("oracle tuned")."""
+    words = batch.name.split()
+    if "latency" in words:
+        at = words.index("latency")
+        del words[at : at + 2]
+    return " ".join(word for word in words if word != batch.settings.scenario)
 
 
 def plot_settings(path: Path, pairs: Sequence[tuple[Batch, Summary]]) -> None:

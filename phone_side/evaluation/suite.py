@@ -11,6 +11,8 @@ from phone_side.evaluation.trial import TrialSettings
 PAPER_SCENARIOS = ("S010", "zigzag", "S110", "S011", "moving-car", "moving-ped", "moving-car-ped")
 PAPER_ADVISORS = (None, "vision", "oracle")  # None: the policy alone
 LATENCIES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
+TUNED_LATENCIES_S = (1.0, 2.0, 4.0, 8.0)
+PIPELINE_FRAMES = 20  # the most frames the tuned setting keeps in flight for one car
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,23 @@ class Batch:
 def default_max_age_s(latency_s: float) -> float:
     """An instruction must be usable on arrival: at least its latency plus a margin."""
     return max(2.0, latency_s + 1.0)
+
+
+def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
+    """The best setting the tuning suite found at 2 s (docs/results.md), for any latency: frames
+    in flight over the whole latency (at most PIPELINE_FRAMES, sending fewer frames a second if
+    need be) and half throttle while no fresh instruction is held."""
+    advise_hz = settings.advise_hz
+    if latency_s > 0:
+        advise_hz = min(advise_hz, PIPELINE_FRAMES / latency_s)
+    return replace(
+        settings,
+        latency_s=latency_s,
+        max_age_s=default_max_age_s(latency_s),
+        advise_hz=advise_hz,
+        inflight=max(1, math.ceil(latency_s * advise_hz - 1e-9)),
+        fallback_throttle_scale=0.5,
+    )
 
 
 def _base(args: argparse.Namespace, scenario: str) -> TrialSettings:
@@ -67,7 +86,8 @@ def single_batch(args: argparse.Namespace) -> Batch:
 
 
 def paper_suite(args: argparse.Namespace) -> list[Batch]:
-    """The paper's Table 1 / appendix matrix, then the latency sweep on zigzag."""
+    """The paper's Table 1 / appendix matrix, then the latency sweep on zigzag: naive (one
+    frame in flight, no slow-down) for both advisors, and the tuned setting for the oracle."""
     batches = [
         _batch(f"{scenario} {backend or 'none'}", _base(args, scenario), backend, args)
         for scenario in PAPER_SCENARIOS
@@ -81,6 +101,11 @@ def paper_suite(args: argparse.Namespace) -> list[Batch]:
             batches.append(
                 _batch(f"zigzag {backend} latency {latency_s:g}s", settings, backend, args)
             )
+    for latency_s in TUNED_LATENCIES_S:
+        settings = tuned(_base(args, "zigzag"), latency_s)
+        batches.append(
+            _batch(f"zigzag oracle tuned latency {latency_s:g}s", settings, "oracle", args)
+        )
     return batches
 
 
@@ -107,11 +132,10 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
         variants[f"speed cap {cap:g}"] = replace(naive, max_throttle=cap)
     for max_age_s in (latency_s + 0.5, latency_s + 3.0):
         variants[f"max age {max_age_s:g}s"] = replace(naive, max_age_s=max_age_s)
-    pipelined = replace(naive, inflight=pipeline)
-    variants[f"inflight {pipeline} + speed cap 0.75"] = replace(pipelined, max_throttle=0.75)
-    variants[f"inflight {pipeline} + slow-down 0.5"] = replace(
-        pipelined, fallback_throttle_scale=0.5
+    variants[f"inflight {pipeline} + speed cap 0.75"] = replace(
+        naive, inflight=pipeline, max_throttle=0.75
     )
+    variants[f"inflight {pipeline} + slow-down 0.5"] = tuned(naive, latency_s)
     backend = args.backend
     return [
         _batch(f"zigzag {backend} latency {latency_s:g}s {label}", settings, backend, args)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from phone_side.evaluation.report import write_suite_outputs
+from phone_side.evaluation.report import _series, write_suite_outputs
 from phone_side.evaluation.stats import TrialResult, summarize
 from phone_side.evaluation.suite import Batch
 from phone_side.evaluation.trial import TrialSettings
@@ -38,3 +38,7 @@ def test_a_latency_sweep_gets_success_against_latency(tmp_path: Path) -> None:
         for s in (0.0, 2.0)
     ]
     assert "latency.png" in _write(tmp_path, batches)
+    # One line per advisor and setting, whatever its latency.
+    names = {_series(b) for b in batches}
+    tuned = Batch("zigzag oracle tuned latency 4s", replace(ZIGZAG, latency_s=4.0), (0,), "oracle")
+    assert names | {_series(tuned)} == {"oracle", "vision", "oracle tuned"}

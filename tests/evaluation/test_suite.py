@@ -14,7 +14,7 @@ def _args(*argv: str) -> argparse.Namespace:
 
 def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     batches = paper_suite(_args("--suite", "paper"))
-    assert len(batches) == 7 * 3 + 2 * 6
+    assert len(batches) == 7 * 3 + 2 * 6 + 4
     assert all(len(b.seeds) == 30 for b in batches)
     zigzag = {b.name: b for b in batches if b.settings.scenario == "zigzag"}
     assert zigzag["zigzag none"].settings.advisor == "none"
@@ -23,6 +23,12 @@ def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     # Each started advisor answers under its own prefix, so two backends never both answer.
     assert late.key_prefix == "eval/oracle"
     assert zigzag["zigzag vision"].settings.key_prefix == "eval/vision"
+    # The tuned sweep: the whole latency covered by frames in flight, at most 20 of them.
+    for latency_s, hz, inflight in ((1.0, 10.0, 10), (2.0, 10.0, 20), (8.0, 2.5, 20)):
+        tuned = zigzag[f"zigzag oracle tuned latency {latency_s:g}s"].settings
+        assert (tuned.advise_hz, tuned.inflight) == (hz, inflight)
+        assert tuned.fallback_throttle_scale == 0.5
+        assert tuned.max_age_s == latency_s + 1.0
 
 
 def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting() -> None:
