@@ -12,6 +12,7 @@ PAPER_SCENARIOS = ("S010", "zigzag", "S110", "S011", "moving-car", "moving-ped",
 PAPER_ADVISORS = (None, "vision", "oracle")  # None: the policy alone
 LATENCIES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
 TUNED_LATENCIES_S = (1.0, 2.0, 4.0, 8.0)
+ERROR_RATES = (0.1, 0.3, 0.5)  # a wrong answer's chance: how right must a VLM be?
 PIPELINE_FRAMES = 20  # the most frames the tuned setting keeps in flight for one car
 
 
@@ -87,7 +88,8 @@ def single_batch(args: argparse.Namespace) -> Batch:
 
 def paper_suite(args: argparse.Namespace) -> list[Batch]:
     """The paper's Table 1 / appendix matrix, then the latency sweep on zigzag: naive (one
-    frame in flight, no slow-down) for both advisors, and the tuned setting for the oracle."""
+    frame in flight, no slow-down) for both advisors, and the tuned setting for the oracle;
+    then the oracle made wrong at random, to model a VLM's mistakes."""
     batches = [
         _batch(f"{scenario} {backend or 'none'}", _base(args, scenario), backend, args)
         for scenario in PAPER_SCENARIOS
@@ -106,6 +108,9 @@ def paper_suite(args: argparse.Namespace) -> list[Batch]:
         batches.append(
             _batch(f"zigzag oracle tuned latency {latency_s:g}s", settings, "oracle", args)
         )
+    for error_rate in ERROR_RATES:
+        settings = replace(_base(args, "zigzag"), error_rate=error_rate)
+        batches.append(_batch(f"zigzag oracle errors {error_rate:g}", settings, "oracle", args))
     return batches
 
 

@@ -14,7 +14,7 @@ def _args(*argv: str) -> argparse.Namespace:
 
 def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     batches = paper_suite(_args("--suite", "paper"))
-    assert len(batches) == 7 * 3 + 2 * 6 + 4
+    assert len(batches) == 7 * 3 + 2 * 6 + 4 + 3
     assert all(len(b.seeds) == 30 for b in batches)
     zigzag = {b.name: b for b in batches if b.settings.scenario == "zigzag"}
     assert zigzag["zigzag none"].settings.advisor == "none"
@@ -29,6 +29,7 @@ def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
         assert (tuned.advise_hz, tuned.inflight) == (hz, inflight)
         assert tuned.fallback_throttle_scale == 0.5
         assert tuned.max_age_s == latency_s + 1.0
+    assert zigzag["zigzag oracle errors 0.3"].settings.error_rate == 0.3
 
 
 def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting() -> None:
