@@ -90,6 +90,9 @@ class LoopConfig:
     inflight: int = 1  # unanswered frames at once; one older than max_age_s stops counting
     max_age_s: float = 2.0
     fallback_throttle_scale: float = 1.0
+    # Advised by an instruction older than this, throttle scales by this / age: the car goes
+    # no farther on one piece of advice than it would at full speed at this age. None: off.
+    full_speed_age_s: float | None = None
     max_throttle: float = 1.0
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
@@ -104,6 +107,8 @@ class LoopConfig:
             raise ValueError("max_age_s must be > 0")
         if not 0.0 <= self.fallback_throttle_scale <= 1.0:
             raise ValueError("fallback_throttle_scale must be in [0, 1]")
+        if self.full_speed_age_s is not None and not self.full_speed_age_s > 0:
+            raise ValueError("full_speed_age_s must be > 0")
         if not 0.0 <= self.max_throttle <= 1.0:
             raise ValueError("max_throttle must be in [0, 1]")
 
@@ -140,15 +145,24 @@ class TickReport:
 
 
 def apply_limits(
-    steering: float, throttle: float, *, mode: Mode, config: LoopConfig
+    steering: float,
+    throttle: float,
+    *,
+    mode: Mode,
+    config: LoopConfig,
+    age_s: float | None = None,
 ) -> tuple[float, float]:
-    """Safety limits: clamp both, scale throttle without fresh advice, cap it, zero when stopped."""
+    """Safety limits: clamp both, scale throttle without fresh advice or by the advice's age
+    (`age_s`, when advised), cap it, zero when stopped."""
     if mode is Mode.STOPPED:
         return 0.0, 0.0
     steering = min(1.0, max(-1.0, steering))
     throttle = min(1.0, max(0.0, throttle))
     if mode is Mode.FALLBACK:
         throttle *= config.fallback_throttle_scale
+    full_speed_age_s = config.full_speed_age_s
+    if mode is Mode.ADVISED and full_speed_age_s is not None and age_s is not None:
+        throttle *= min(1.0, full_speed_age_s / max(age_s, 1e-9))
     return steering, min(throttle, config.max_throttle)
 
 
@@ -246,7 +260,7 @@ class ControlLoop:
         t_policy_ns = time.perf_counter_ns()
         mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
         steering, throttle = apply_limits(
-            action.steering, action.throttle, mode=mode, config=self.config
+            action.steering, action.throttle, mode=mode, config=self.config, age_s=_age_s(inputs)
         )
         decision = Decision(mode, steering, throttle, action.command)
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)

@@ -84,6 +84,10 @@ def add_loop_args(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     group.add_argument("--max-throttle", type=float, default=1.0, metavar="T", help="throttle cap")
     group.add_argument(
+        "--full-speed-age", type=float, metavar="S",
+        help="advised by an instruction older than S, throttle x S / age (None: off)",
+    )  # fmt: skip
+    group.add_argument(
         "--camera-stall", type=float, default=0.5, metavar="S",
         help="stop when the newest frame is older than this",
     )  # fmt: skip
@@ -106,6 +110,7 @@ def loop_config_from_args(args: argparse.Namespace, *, advise: bool) -> LoopConf
         max_age_s=args.max_age,
         fallback_throttle_scale=args.fallback_throttle_scale,
         max_throttle=args.max_throttle,
+        full_speed_age_s=args.full_speed_age,
         watchdog=WatchdogConfig(max_missed_deadlines=missed, camera_stall_s=args.camera_stall),
     )
 

@@ -86,6 +86,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--max-throttle", type=float, default=1.0, metavar="T", help="throttle cap (1)"
     )
+    parser.add_argument(
+        "--full-speed-age",
+        type=float,
+        metavar="S",
+        help="advised by an instruction older than S, throttle x S / age (off)",
+    )
     parser.add_argument("--policy", metavar="PATH", help="policy checkpoint (shipped default)")
     parser.add_argument("--seed", type=int, default=0, help="first trial's seed (0)")
     parser.add_argument(

@@ -16,12 +16,12 @@ from phone_side.sim.scenario import scenario_path
 
 
 def batch_key(batch: Batch) -> str:
-    """Name, every setting, and what the scenario and policy files hold: a changed setting or
-    an edited file is a different batch, never mixed in."""
+    """Name, every setting not at its default, and what the scenario and policy files hold: a
+    changed setting or an edited file is a different batch, never mixed in."""
     settings = batch.settings
     policy = Path(settings.policy) if settings.policy is not None else DEFAULT_MODEL_PATH
     files = {"scenario": _digest(scenario_path(settings.scenario)), "policy": _digest(policy)}
-    return batch.name + " " + json.dumps({**settings.to_json(), "files": files}, sort_keys=True)
+    return batch.name + " " + json.dumps({**settings.changed(), "files": files}, sort_keys=True)
 
 
 def _digest(path: Path) -> str:

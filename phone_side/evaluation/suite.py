@@ -14,6 +14,9 @@ LATENCIES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
 TUNED_LATENCIES_S = (1.0, 2.0, 4.0, 8.0)
 ERROR_RATES = (0.1, 0.3, 0.5)  # a wrong answer's chance: how right must a VLM be?
 PIPELINE_FRAMES = 20  # the most frames the tuned setting keeps in flight for one car
+# The oldest advice the tuned setting drove on at full speed (2 s latency, 20 frames in flight:
+# age p90 2.10 s); older advice slows the car in proportion, so it goes no farther per answer.
+FULL_SPEED_AGE_S = 2.1
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,8 @@ def default_max_age_s(latency_s: float) -> float:
 def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
     """The best setting the tuning suite found at 2 s (docs/results.md), for any latency: frames
     in flight over the whole latency (at most PIPELINE_FRAMES, sending fewer frames a second if
-    need be) and half throttle while no fresh instruction is held."""
+    need be), half throttle while no fresh instruction is held, and less throttle the older
+    the advice beyond FULL_SPEED_AGE_S."""
     advise_hz = settings.advise_hz
     if latency_s > 0:
         advise_hz = min(advise_hz, PIPELINE_FRAMES / latency_s)
@@ -45,6 +49,7 @@ def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
         advise_hz=advise_hz,
         inflight=max(1, math.ceil(latency_s * advise_hz - 1e-9)),
         fallback_throttle_scale=0.5,
+        full_speed_age_s=FULL_SPEED_AGE_S,
     )
 
 
@@ -58,6 +63,7 @@ def _base(args: argparse.Namespace, scenario: str) -> TrialSettings:
         advise_hz=args.advise_hz,
         fallback_throttle_scale=args.fallback_throttle_scale,
         max_throttle=args.max_throttle,
+        full_speed_age_s=args.full_speed_age,
         policy=args.policy,
     )
 
@@ -140,7 +146,9 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
     variants[f"inflight {pipeline} + speed cap 0.75"] = replace(
         naive, inflight=pipeline, max_throttle=0.75
     )
-    variants[f"inflight {pipeline} + slow-down 0.5"] = tuned(naive, latency_s)
+    variants[f"inflight {pipeline} + slow-down 0.5"] = replace(
+        naive, inflight=pipeline, fallback_throttle_scale=0.5
+    )
     backend = args.backend
     return [
         _batch(f"zigzag {backend} latency {latency_s:g}s {label}", settings, backend, args)

@@ -34,6 +34,7 @@ class TrialSettings:
     advise_hz: float = 10.0
     fallback_throttle_scale: float = 1.0
     max_throttle: float = 1.0  # a speed cap: less distance driven per second of latency
+    full_speed_age_s: float | None = None  # advised by older advice: throttle x this / age
     rate_hz: float = 30.0
     jpeg_quality: int = 80
     policy: str | None = None  # checkpoint path; None = the shipped default
@@ -52,6 +53,11 @@ class TrialSettings:
 
     def to_json(self) -> dict[str, object]:
         return dataclasses.asdict(self)
+
+    def changed(self) -> dict[str, object]:
+        """The fields that differ from their defaults (a new field leaves old keys alone)."""
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        return {k: v for k, v in self.to_json().items() if defaults.get(k) != v}
 
 
 class Driver:
@@ -105,6 +111,7 @@ class Driver:
             max_age_s=settings.max_age_s,
             fallback_throttle_scale=settings.fallback_throttle_scale,
             max_throttle=settings.max_throttle,
+            full_speed_age_s=settings.full_speed_age_s,
         )
         self.loop = ControlLoop(
             config,

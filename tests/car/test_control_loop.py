@@ -64,6 +64,18 @@ def test_fallback_without_advice_then_advised_then_fallback_when_stale() -> None
     assert rig.policy.calls[-1] is None
 
 
+def test_the_loop_slows_down_as_the_advice_it_holds_ages() -> None:
+    rig = Rig(max_age_s=2.0, full_speed_age_s=0.5, advise_hz=0.5)
+    rig.tick()
+    rig.link.answer(rig.link.frames[0], Command.LEFT)
+    ages_and_throttles = [(r.instruction_age_s, r.decision.throttle) for r in
+                          (rig.tick() for _ in range(45))]  # fmt: skip
+    for age_s, throttle in ages_and_throttles:
+        assert age_s is not None
+        assert throttle == pytest.approx(0.8 * min(1.0, 0.5 / age_s))
+    assert ages_and_throttles[-1][1] < 0.3  # 1.5 s old: a third of full speed
+
+
 def test_advise_rate_and_inflight_limits() -> None:
     rig = Rig(advise_hz=10.0, inflight=1, max_age_s=0.5)
     for _ in range(30):  # one second, nobody answers
@@ -104,6 +116,16 @@ def test_throttle_cap_and_limits() -> None:
     assert apply_limits(2.0, 5.0, mode=Mode.ADVISED, config=config) == (1.0, 0.3)
     assert apply_limits(-2.0, 0.4, mode=Mode.FALLBACK, config=config) == (-1.0, 0.2)
     assert apply_limits(0.5, 1.0, mode=Mode.STOPPED, config=config) == (0.0, 0.0)
+
+
+def test_older_advice_drives_slower() -> None:
+    config = LoopConfig(vehicle=VEHICLE, full_speed_age_s=1.5, fallback_throttle_scale=0.5)
+    assert apply_limits(0.0, 0.6, mode=Mode.ADVISED, config=config, age_s=1.0) == (0.0, 0.6)
+    assert apply_limits(0.0, 0.6, mode=Mode.ADVISED, config=config, age_s=3.0) == (0.0, 0.3)
+    # Fallback has its own scale; the age of advice no longer held does not count.
+    assert apply_limits(0.0, 0.6, mode=Mode.FALLBACK, config=config, age_s=3.0) == (0.0, 0.3)
+    with pytest.raises(ValueError, match="full_speed_age_s"):
+        LoopConfig(vehicle=VEHICLE, full_speed_age_s=0.0)
 
 
 def test_telemetry_rate_and_content() -> None:

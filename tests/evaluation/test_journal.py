@@ -43,3 +43,9 @@ def test_an_edited_scenario_file_is_a_different_batch(tmp_path: Path) -> None:
     assert set(journal.done(batch)) == {0}
     scene.write_text(scene.read_text().replace('"x_m": 2.6', '"x_m": 2.9'))
     assert journal.done(batch) == {}
+
+
+def test_keys_name_only_settings_off_their_defaults() -> None:
+    # So a setting added later, at its default, keeps every journal written before it valid.
+    settings = replace(BATCH.settings, latency_s=2.0)
+    assert settings.changed() == {"scenario": "zigzag", "advisor": "server", "latency_s": 2.0}
