@@ -37,8 +37,9 @@ def default_max_age_s(latency_s: float) -> float:
 def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
     """The best setting the tuning suite found at 2 s (docs/results.md), for any latency: frames
     in flight over the whole latency (at most PIPELINE_FRAMES, sending fewer frames a second if
-    need be), half throttle while no fresh instruction is held, and less throttle the older
-    the advice beyond FULL_SPEED_AGE_S."""
+    need be); while no fresh instruction is held, half throttle, less beyond 2 s latency so the
+    car goes no farther before the first answer than at 2 s; and less throttle the older the
+    advice beyond FULL_SPEED_AGE_S."""
     advise_hz = settings.advise_hz
     if latency_s > 0:
         advise_hz = min(advise_hz, PIPELINE_FRAMES / latency_s)
@@ -48,7 +49,7 @@ def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
         max_age_s=default_max_age_s(latency_s),
         advise_hz=advise_hz,
         inflight=max(1, math.ceil(latency_s * advise_hz - 1e-9)),
-        fallback_throttle_scale=0.5,
+        fallback_throttle_scale=min(0.5, 1.0 / latency_s) if latency_s > 0 else 0.5,
         full_speed_age_s=FULL_SPEED_AGE_S,
     )
 

@@ -24,10 +24,11 @@ def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     assert late.key_prefix == "eval/oracle"
     assert zigzag["zigzag vision"].settings.key_prefix == "eval/vision"
     # The tuned sweep: the whole latency covered by frames in flight, at most 20 of them.
-    for latency_s, hz, inflight in ((1.0, 10.0, 10), (2.0, 10.0, 20), (8.0, 2.5, 20)):
+    for latency_s, hz, inflight, scale in ((1.0, 10.0, 10, 0.5), (2.0, 10.0, 20, 0.5),
+                                           (8.0, 2.5, 20, 0.125)):  # fmt: skip
         tuned = zigzag[f"zigzag oracle tuned latency {latency_s:g}s"].settings
         assert (tuned.advise_hz, tuned.inflight) == (hz, inflight)
-        assert tuned.fallback_throttle_scale == 0.5
+        assert tuned.fallback_throttle_scale == scale
         assert tuned.max_age_s == latency_s + 1.0
     assert zigzag["zigzag oracle errors 0.3"].settings.error_rate == 0.3
 
