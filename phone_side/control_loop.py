@@ -118,6 +118,7 @@ class Inputs:
     now_ns: int
     frame: CameraFrame | None
     held: Held | None
+    instruction_age_s: float | None  # of `held` at now_ns; None when nothing is held
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,8 +162,13 @@ def apply_limits(
     if mode is Mode.FALLBACK:
         throttle *= config.fallback_throttle_scale
     full_speed_age_s = config.full_speed_age_s
-    if mode is Mode.ADVISED and full_speed_age_s is not None and age_s is not None:
-        throttle *= min(1.0, full_speed_age_s / max(age_s, 1e-9))
+    if (
+        mode is Mode.ADVISED
+        and full_speed_age_s is not None
+        and age_s is not None
+        and age_s > full_speed_age_s
+    ):
+        throttle *= full_speed_age_s / age_s
     return steering, min(throttle, config.max_throttle)
 
 
@@ -223,7 +229,9 @@ class ControlLoop:
                 self._handle_control(payload)
         frame = self.camera.latest()
         now_ns = self.clock.now_ns()  # after the frame, so no frame is newer than now
-        return Inputs(now_ns=now_ns, frame=frame, held=self.cache.current())
+        held = self.cache.current()
+        age_s = None if held is None else held.age_ns(now_ns) / 1e9
+        return Inputs(now_ns=now_ns, frame=frame, held=held, instruction_age_s=age_s)
 
     def _handle_control(self, payload: bytes) -> None:
         try:
@@ -260,7 +268,11 @@ class ControlLoop:
         t_policy_ns = time.perf_counter_ns()
         mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
         steering, throttle = apply_limits(
-            action.steering, action.throttle, mode=mode, config=self.config, age_s=_age_s(inputs)
+            action.steering,
+            action.throttle,
+            mode=mode,
+            config=self.config,
+            age_s=inputs.instruction_age_s,
         )
         decision = Decision(mode, steering, throttle, action.command)
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
@@ -314,7 +326,7 @@ class ControlLoop:
             steering=decision.steering,
             throttle=decision.throttle,
             command=decision.command,
-            instruction_age_s=_age_s(inputs),
+            instruction_age_s=inputs.instruction_age_s,
             loop_hz=self.rate.hz,
         )
 
@@ -338,7 +350,7 @@ class ControlLoop:
         report = TickReport(
             inputs.now_ns,
             decision,
-            _age_s(inputs),
+            inputs.instruction_age_s,
             TickTimes(times.preprocess_ns, times.policy_ns, total_ns),
         )
         self.last = report
@@ -376,7 +388,3 @@ class ControlLoop:
                     keeper.frames,
                 )
         return ran
-
-
-def _age_s(inputs: Inputs) -> float | None:
-    return None if inputs.held is None else inputs.held.age_ns(inputs.now_ns) / 1e9

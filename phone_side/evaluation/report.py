@@ -69,11 +69,7 @@ def write_suite_outputs(
 
 
 def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     figure, axes = plt.subplots(figsize=(6, 4))
     for series in sorted({_series(batch) for batch, _ in sweep}):
         points = sorted(
@@ -82,11 +78,7 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
             key=lambda point: point[0],
         )  # fmt: skip
         latencies = [latency for latency, _ in points]
-        rates = [summary.success_rate for _, summary in points]
-        errors = [
-            [rate - summary.ci95[0] for rate, (_, summary) in zip(rates, points, strict=True)],
-            [summary.ci95[1] - rate for rate, (_, summary) in zip(rates, points, strict=True)],
-        ]
+        rates, errors = _rates_and_error_bars([summary for _, summary in points])
         axes.errorbar(latencies, rates, yerr=errors, marker="o", capsize=3, label=series)
     axes.set_xlabel("advisor latency (simulation s)")
     axes.set_ylabel("zigzag success rate (95 % CI)")
@@ -109,22 +101,14 @@ def _series(batch: Batch) -> str:
 
 def plot_settings(path: Path, pairs: Sequence[tuple[Batch, Summary]]) -> None:
     """One bar per batch: success rate with its 95 % interval, the mean time written beside."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     names = [batch.name.split() for batch, _ in pairs]
     columns = zip(*names, strict=False)  # stops at the shortest name
     shared = sum(1 for _ in itertools.takewhile(lambda column: len(set(column)) == 1, columns))
     shared = min(shared, min(len(words) for words in names) - 1)  # every label keeps a word
     prefix = " ".join(names[0][:shared])
     labels = [" ".join(words[shared:]) for words in names]
-    rates = [summary.success_rate for _, summary in pairs]
-    errors = [
-        [rate - summary.ci95[0] for rate, (_, summary) in zip(rates, pairs, strict=True)],
-        [summary.ci95[1] - rate for rate, (_, summary) in zip(rates, pairs, strict=True)],
-    ]
+    rates, errors = _rates_and_error_bars([summary for _, summary in pairs])
     figure, axes = plt.subplots(figsize=(7, 0.4 * len(pairs) + 1.2))
     rows = range(len(pairs))
     axes.barh(rows, rates, xerr=errors, capsize=3, color="tab:blue", alpha=0.8)
@@ -140,3 +124,21 @@ def plot_settings(path: Path, pairs: Sequence[tuple[Batch, Summary]]) -> None:
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
+
+
+def _pyplot() -> Any:
+    """matplotlib's pyplot on the file-only backend (no display on a server)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _rates_and_error_bars(summaries: Sequence[Summary]) -> tuple[list[float], list[list[float]]]:
+    """Success rates and their 95 % intervals as matplotlib's (below, above) error bars."""
+    rates = [summary.success_rate for summary in summaries]
+    below = [rate - summary.ci95[0] for rate, summary in zip(rates, summaries, strict=True)]
+    above = [summary.ci95[1] - rate for rate, summary in zip(rates, summaries, strict=True)]
+    return rates, [below, above]

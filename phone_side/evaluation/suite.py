@@ -34,22 +34,27 @@ def default_max_age_s(latency_s: float) -> float:
     return max(2.0, latency_s + 1.0)
 
 
+def pipeline_depth(latency_s: float, advise_hz: float) -> int:
+    """Frames in flight that cover the latency: one per advise period."""
+    return max(1, math.ceil(latency_s * advise_hz - 1e-9))
+
+
 def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
     """The best setting the tuning suite found at 2 s (docs/results.md), for any latency: frames
     in flight over the whole latency (at most PIPELINE_FRAMES, sending fewer frames a second if
     need be); while no fresh instruction is held, half throttle, less beyond 2 s latency so the
     car goes no farther before the first answer than at 2 s; and less throttle the older the
     advice beyond FULL_SPEED_AGE_S."""
-    advise_hz = settings.advise_hz
-    if latency_s > 0:
-        advise_hz = min(advise_hz, PIPELINE_FRAMES / latency_s)
+    if latency_s <= 0:
+        raise ValueError("the tuned setting is for a latency > 0")
+    advise_hz = min(settings.advise_hz, PIPELINE_FRAMES / latency_s)
     return replace(
         settings,
         latency_s=latency_s,
         max_age_s=default_max_age_s(latency_s),
         advise_hz=advise_hz,
-        inflight=max(1, math.ceil(latency_s * advise_hz - 1e-9)),
-        fallback_throttle_scale=min(0.5, 1.0 / latency_s) if latency_s > 0 else 0.5,
+        inflight=pipeline_depth(latency_s, advise_hz),
+        fallback_throttle_scale=min(0.5, 1.0 / latency_s),
         full_speed_age_s=FULL_SPEED_AGE_S,
     )
 
@@ -134,7 +139,7 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
         max_throttle=1.0,
         max_age_s=default_max_age_s(latency_s),
     )
-    pipeline = max(1, math.ceil(latency_s * naive.advise_hz))
+    pipeline = pipeline_depth(latency_s, naive.advise_hz)
     variants = {"naive": naive}
     for inflight in sorted({4, 8, pipeline}):
         variants[f"inflight {inflight}"] = replace(naive, inflight=inflight)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+import pytest
+
 from phone_side.cli import build_parser
-from phone_side.evaluation.suite import paper_suite, tuning_suite
+from phone_side.evaluation.suite import paper_suite, tuned, tuning_suite
 
 
 def _args(*argv: str) -> argparse.Namespace:
@@ -26,11 +28,13 @@ def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     # The tuned sweep: the whole latency covered by frames in flight, at most 20 of them.
     for latency_s, hz, inflight, scale in ((1.0, 10.0, 10, 0.5), (2.0, 10.0, 20, 0.5),
                                            (8.0, 2.5, 20, 0.125)):  # fmt: skip
-        tuned = zigzag[f"zigzag oracle tuned latency {latency_s:g}s"].settings
-        assert (tuned.advise_hz, tuned.inflight) == (hz, inflight)
-        assert tuned.fallback_throttle_scale == scale
-        assert tuned.max_age_s == latency_s + 1.0
+        setting = zigzag[f"zigzag oracle tuned latency {latency_s:g}s"].settings
+        assert (setting.advise_hz, setting.inflight) == (hz, inflight)
+        assert setting.fallback_throttle_scale == scale
+        assert setting.max_age_s == latency_s + 1.0
     assert zigzag["zigzag oracle errors 0.3"].settings.error_rate == 0.3
+    with pytest.raises(ValueError, match="latency > 0"):
+        tuned(late, 0.0)
 
 
 def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting() -> None:
