@@ -25,10 +25,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import add_json_flag, emit_json
-from phone_side.advisor_link import ZenohLink
-from phone_side.cameras import CameraFrame
-from phone_side.control_loop import ControlLoop, LoopConfig, TickReport
-from phone_side.watchdog import WatchdogConfig
+from phone_side.car.advisor_link import ZenohLink
+from phone_side.car.cameras import CameraFrame
+from phone_side.car.control_loop import ControlLoop, LoopConfig, TickReport
+from phone_side.car.watchdog import WatchdogConfig
 from shared import Clock, Mode, MonotonicClock, SessionConfig, open_session
 
 
@@ -59,14 +59,10 @@ class NullActuator:
 
 
 def load_default_policy(threads: int) -> tuple[Any, str]:
-    from phone_side.policy import (
-        DEFAULT_MODEL_PATH,
-        Checkpoint,
-        DrivingPolicy,
-        PolicyNet,
-        ViTConfig,
-        save_checkpoint,
-    )
+    from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
+    from phone_side.car.policy.inference import DEFAULT_MODEL_PATH, DrivingPolicy
+    from phone_side.car.policy.model import PolicyNet
+    from phone_side.car.policy.vit import ViTConfig
 
     if DEFAULT_MODEL_PATH.is_file():
         return DrivingPolicy.load(None, threads=threads), f"default checkpoint {DEFAULT_MODEL_PATH}"

@@ -22,9 +22,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import add_json_flag, emit_json
-from phone_side.policy.loss import policy_loss
-from phone_side.policy.model import PolicyNet
-from phone_side.policy.vit import SIZES
+from phone_side.car.policy.model import PolicyNet
+from phone_side.car.policy.vit import SIZES
+from phone_side.lab.training.loss import policy_loss
 
 
 def percentile(values: list[float], q: float) -> float:

@@ -18,8 +18,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import add_json_flag, emit_json
-from phone_side.sim import Expert, HallwaySim
-from phone_side.sim.collect import collect
+from phone_side.lab.sim.collect import collect
+from phone_side.lab.sim.expert import Expert
+from phone_side.lab.sim.hallway_sim import HallwaySim
 
 SCENARIOS = ("S010", "zigzag", "zigzag-backlight", "moving-car-ped")
 

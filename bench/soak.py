@@ -81,10 +81,10 @@ def drive_cars(
     endpoint: str, cars: int, rate_hz: float, duration_s: float, marks_s: list[float], out: Any
 ) -> None:
     """N loops on one zenoh peer, ticked round-robin; reports figures through `out`."""
-    from phone_side.advisor_link import ZenohLink
-    from phone_side.cameras import CameraFrame
-    from phone_side.control_loop import ControlLoop, LoopConfig
-    from phone_side.watchdog import WatchdogConfig
+    from phone_side.car.advisor_link import ZenohLink
+    from phone_side.car.cameras import CameraFrame
+    from phone_side.car.control_loop import ControlLoop, LoopConfig
+    from phone_side.car.watchdog import WatchdogConfig
     from shared import Instruction, MonotonicClock, ProtocolError, decode_as, open_session
 
     clock = MonotonicClock()

@@ -26,8 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from advisor_server.freespace import analyse
 from advisor_server.imaging import decode_jpeg, encode_jpeg
 from bench.report import add_json_flag, emit_json
-from phone_side.sim import Expert, HallwaySim, load_scenario
-from phone_side.sim import oracle as sim_oracle
+from phone_side.lab.sim import oracle as sim_oracle
+from phone_side.lab.sim.expert import Expert
+from phone_side.lab.sim.hallway_sim import HallwaySim
+from phone_side.lab.sim.scenario import load_scenario
 
 DECIDE_M = (0.3, 3.0)
 

@@ -1,40 +1,41 @@
-"""`codriver-car`: the car client's command line. Each subcommand lives in its own module."""
+"""`codriver-car`: the car's commands (`drive`, `record`) and the lab's (`demo`, `eval`, `sim`,
+`collect`, `train`, `export`, `import-openbot`) behind one command line.
+
+This module is the one place that joins the two: it hands the lab's simulator to `drive` and
+`record` as a platform kind, so the car runtime itself never imports the lab. Each subcommand
+module keeps its heavy imports (torch, PyBullet) inside the function it runs, so `--help` is
+fast and a car without the lab's packages still drives.
+"""
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import signal
 import sys
 import threading
 
-# Modules that each define `register(subparsers)`, adding one subcommand whose parser sets
-# `func=<callable(args) -> int>`. They keep heavy imports (torch, pybullet) inside that callable,
-# so `--help` stays fast and a car without the simulator still starts.
-SUBCOMMAND_MODULES: tuple[str, ...] = (
-    "phone_side.policy.train_cli",
-    "phone_side.policy.export_cli",
-    "phone_side.openbot_import",
-    "phone_side.sim.collect",
-    "phone_side.sim.cli",
-    "phone_side.drive_cli",
-    "phone_side.record_cli",
-    "phone_side.evaluation.eval_cli",
-    "phone_side.evaluation.demo",
-)
+from phone_side.car import drive_cli, record_cli
+from phone_side.lab import openbot_import
+from phone_side.lab.evaluation import demo, eval_cli
+from phone_side.lab.sim import cli as sim_cli
+from phone_side.lab.sim import collect
+from phone_side.lab.sim.platform import SIM
+from phone_side.lab.training import export_cli, train_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="codriver-car",
-        description="The codriver car client: drive (real car or simulator), collect and record "
-        "data, train and export the policy, evaluate in simulation.",
+        description="The codriver car client: drive (real car or simulator), record data; and "
+        "the lab: demo, evaluate, simulate, collect, train and export the policy.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log at DEBUG level")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMAND_MODULES:
-        importlib.import_module(name).register(subparsers)
+    drive_cli.register(subparsers, platforms=[SIM], default="sim")
+    record_cli.register(subparsers, platforms=[SIM], default="sim")
+    for lab_command in (demo, eval_cli, sim_cli, collect, train_cli, export_cli, openbot_import):
+        lab_command.register(subparsers)
     return parser
 
 

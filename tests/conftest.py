@@ -16,6 +16,8 @@ import zenoh
 
 from shared import SessionConfig, open_session
 
+pytest_plugins = ["tests.policy_fixtures"]
+
 
 def free_tcp_port() -> int:
     """A port that was free a moment ago on 127.0.0.1 (zenoh cannot report a port-0 choice)."""

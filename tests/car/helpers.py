@@ -1,4 +1,5 @@
-"""Small fakes the car tests share: a policy, a camera, an actuator, an in-process link."""
+"""Small fakes the car tests share: a policy, a camera, an actuator, an in-process link, and a
+simulator that ends each episode after a few steps."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from phone_side.advisor_link import FrameJob
-from phone_side.cameras import CameraFrame
+from phone_side.car.advisor_link import FrameJob
+from phone_side.car.cameras import CameraFrame
 from shared import Clock, Command, Instruction, Telemetry, encode
 
 VEHICLE = "car-1"
@@ -116,3 +117,47 @@ class FakeLink:
 
     def answer(self, job: FrameJob, command: Command | None = Command.LEFT) -> None:
         self.instructions.append(encode(instruction_for(job.seq, job.t_capture_ns, command)))
+
+
+@dataclass
+class FakeOutcome:
+    kind: str
+    detail: str
+    t_s: float
+
+
+@dataclass
+class FakeStep:
+    image: np.ndarray
+    t_s: float
+    done: bool
+    outcome: FakeOutcome | None
+
+
+class FakeSim:
+    """Ends the episode after `steps_to_goal` steps."""
+
+    def __init__(self, steps_to_goal: int = 5) -> None:
+        self.steps_to_goal = steps_to_goal
+        self.steps = 0
+        self.applied: list[tuple[float, float]] = []
+        self.seeds: list[int | None] = []
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        self.steps = 0
+        self.seeds.append(seed)
+        return np.zeros((160, 320, 3), np.uint8)
+
+    def step(self, steering: float, throttle: float) -> FakeStep:
+        self.steps += 1
+        self.applied.append((steering, throttle))
+        done = self.steps >= self.steps_to_goal
+        t_s = self.steps / 30
+        outcome = FakeOutcome("success", "goal line reached", t_s) if done else None
+        return FakeStep(np.full((160, 320, 3), self.steps, np.uint8), t_s, done, outcome)
+
+    def frame_meta(self) -> dict[str, object]:
+        return {"scenario": "fake", "x_m": 0.5, "steps": self.steps}
+
+    def close(self) -> None:
+        pass

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from phone_side.cameras import CameraError, OpenCVCamera, parse_source
-from phone_side.watchdog import Watchdog, WatchdogConfig
+from phone_side.car.cameras import CameraError, OpenCVCamera, parse_source
+from phone_side.car.watchdog import Watchdog, WatchdogConfig
 from shared import MonotonicClock
 from tests.conftest import wait_until
 

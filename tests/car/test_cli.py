@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from phone_side import drive_cli, record_cli
+from phone_side.car import drive_cli, record_cli
+from phone_side.car.dataset import load_dataset
+from phone_side.car.platforms import Platform
 from phone_side.cli import build_parser, main
-from phone_side.dataset import load_dataset
-from phone_side.platforms import Platform, SimPlatform
-from shared import Clock, Command
-from tests.car.helpers import FakePolicy
+from phone_side.lab.sim.platform import SimPlatform
+from shared import Clock, Command, ManualClock
+from tests.car.helpers import FakePolicy, FakeSim
 from tests.car.test_end_to_end import Responder
-from tests.car.test_platforms import FakeSim
 from tests.conftest import Loopback
 
 
@@ -32,7 +32,7 @@ def fake_car(monkeypatch: pytest.MonkeyPatch) -> list[FakeSim]:
         sim = FakeSim(steps_to_goal=60)
         sims.append(sim)
         adapter = SimPlatform(sim, clock)
-        return Platform("sim", adapter.camera, adapter.actuator, "sim", adapter, [adapter.close])
+        return adapter.as_platform()
 
     real_build_platform = drive_cli.build_platform
     monkeypatch.setattr(drive_cli, "build_platform", build_platform)
@@ -83,7 +83,8 @@ def test_interface_flags_parse() -> None:
             "out",
         ]
     )
-    config = drive_cli.loop_config_from_args(args, advise=True)
+    simulated = SimPlatform(FakeSim(steps_to_goal=1), ManualClock()).as_platform()
+    config = drive_cli.loop_config_from_args(args, simulated, advise=True)
     assert (config.inflight, config.max_age_s, config.max_throttle) == (2, 1.5, 0.6)
     assert config.fallback_throttle_scale == 0.5 and config.watchdog.max_missed_deadlines == 0
     assert (args.episodes, args.jpeg_quality, args.serial, args.record) == (

@@ -6,8 +6,8 @@ import threading
 
 import pytest
 
-from phone_side.control_loop import ControlLoop, LoopConfig, apply_limits
-from phone_side.watchdog import WatchdogConfig
+from phone_side.car.control_loop import ControlLoop, LoopConfig, apply_limits
+from phone_side.car.watchdog import WatchdogConfig
 from shared import Command, Control, ControlAction, ManualClock, Mode, encode
 from tests.car.helpers import (
     VEHICLE,

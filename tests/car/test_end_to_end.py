@@ -10,9 +10,9 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
-from phone_side.advisor_link import ZenohLink
-from phone_side.control_loop import ControlLoop, LoopConfig
-from phone_side.platforms import SimPlatform
+from phone_side.car.advisor_link import ZenohLink
+from phone_side.car.control_loop import ControlLoop, LoopConfig
+from phone_side.lab.sim.platform import SimPlatform
 from shared import (
     Command,
     Control,
@@ -25,8 +25,7 @@ from shared import (
     decode_as,
     encode,
 )
-from tests.car.helpers import VEHICLE, FakePolicy, instruction_for
-from tests.car.test_platforms import FakeSim
+from tests.car.helpers import VEHICLE, FakePolicy, FakeSim, instruction_for
 from tests.conftest import Loopback, wait_until
 
 KEYS = Keys()

@@ -8,7 +8,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from phone_side.instruction_cache import InstructionCache
+from phone_side.car.instruction_cache import InstructionCache
 from shared import Command, ManualClock, encode
 from tests.car.helpers import VEHICLE, instruction_for
 

@@ -13,7 +13,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from phone_side.openbot import OpenBotActuator, differential_mapping, open_serial, rc_car_mapping
+from phone_side.car.openbot import (
+    OpenBotActuator,
+    differential_mapping,
+    open_serial,
+    rc_car_mapping,
+)
 from tests.conftest import wait_until
 
 LINE = re.compile(rb"^(c(-?\d{1,3}),(-?\d{1,3})|h(\d+)|f)$")

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from phone_side.cameras import CameraFrame
-from phone_side.dataset import load_dataset
-from phone_side.recorder import Recorder
+from phone_side.car.cameras import CameraFrame
+from phone_side.car.dataset import load_dataset
+from phone_side.car.recorder import Recorder
 from shared import Command
 
 
@@ -57,8 +57,8 @@ CRASHING_RECORDER = textwrap.dedent(
     """
     import os, sys, time
     import numpy as np
-    from phone_side.cameras import CameraFrame
-    from phone_side.recorder import Recorder
+    from phone_side.car.cameras import CameraFrame
+    from phone_side.car.recorder import Recorder
     from shared import Command
 
     recorder = Recorder(sys.argv[1], camera_profile="sim")

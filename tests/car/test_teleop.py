@@ -5,10 +5,10 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-from phone_side.control_loop import ControlLoop, LoopConfig
-from phone_side.dataset import load_dataset
-from phone_side.recorder import Recorder
-from phone_side.teleop import Teleop, TeleopPolicy, read_keys_forever
+from phone_side.car.control_loop import ControlLoop, LoopConfig
+from phone_side.car.dataset import load_dataset
+from phone_side.car.recorder import Recorder
+from phone_side.car.teleop import Teleop, TeleopPolicy, read_keys_forever
 from shared import Command, ManualClock, Mode
 from tests.car.helpers import VEHICLE, FakeCamera, RecordingActuator
 

@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from phone_side.control_loop import ControlLoop, LoopConfig
-from phone_side.rate import RateKeeper
-from phone_side.watchdog import Watchdog, WatchdogConfig
+from phone_side.car.control_loop import ControlLoop, LoopConfig
+from phone_side.car.rate import RateKeeper
+from phone_side.car.watchdog import Watchdog, WatchdogConfig
 from shared import Command, ManualClock, Mode, MonotonicClock
 from tests.car.helpers import VEHICLE, FakeAction, FakeCamera, RecordingActuator
 

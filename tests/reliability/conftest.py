@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from phone_side.advisor_link import ZenohLink
-from phone_side.control_loop import ControlLoop, LoopConfig, TickReport
-from phone_side.evaluation.server_process import ServerProcess, free_local_endpoint
-from phone_side.platforms import SimPlatform
-from phone_side.watchdog import WatchdogConfig
+from phone_side.car.advisor_link import ZenohLink
+from phone_side.car.control_loop import ControlLoop, LoopConfig, TickReport
+from phone_side.car.watchdog import WatchdogConfig
+from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
+from phone_side.lab.sim.platform import SimPlatform
 from shared import Mode, MonotonicClock, SessionConfig, open_session
 from tests.car.helpers import FakePolicy
 
@@ -71,7 +71,7 @@ class SimCar:
     peer: it opens without a server and reconnects by itself after a restart."""
 
     def __init__(self, endpoint: str, vehicle: str = "car-1", rate_hz: float = RATE_HZ) -> None:
-        from phone_side.sim import HallwaySim
+        from phone_side.lab.sim.hallway_sim import HallwaySim
 
         self.vehicle = vehicle
         self.rate_hz = rate_hz
@@ -204,7 +204,7 @@ class LiveCamera:
     server's test backends read the vehicle from it); `stalled` freezes it."""
 
     def __init__(self, clock: MonotonicClock, meta: dict[str, object] | None = None) -> None:
-        from phone_side.cameras import CameraFrame
+        from phone_side.car.cameras import CameraFrame
 
         self._frame_type = CameraFrame
         self.clock = clock

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 
-from phone_side.watchdog import WatchdogConfig
+from phone_side.car.watchdog import WatchdogConfig
 from shared import Mode
 from tests.conftest import Loopback, wait_until
 from tests.reliability.conftest import ON_TIME_TOLERANCE_S, FastCar

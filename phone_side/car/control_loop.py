@@ -1,0 +1,390 @@
+"""The car's control loop, in openpilot's controlsd shape.
+
+The constructor wires inputs and outputs; `update()` reads (newest camera frame, instructions
+and controls the link already holds); `step()` computes (policy, mode, safety limits) with no
+I/O; `publish()` writes (actuator, frame hand-off to the advisor, telemetry, recorder).
+`tick()` is one read-compute-write; `run()` paces ticks in real time with a RateKeeper.
+
+Two ways to drive it: `run()` on the wall clock, or `tick()` called by an evaluation with an
+injected clock (simulation time) and no sleeping. Every freshness judgement (instruction age,
+camera stall, advise and telemetry schedules) uses the injected clock, so both behave alike.
+Nothing on the tick path waits on the network, the advisor, the disk or a log handler.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from phone_side.car.actuators import Actuator
+from phone_side.car.advisor_link import FrameJob
+from phone_side.car.cameras import Camera, CameraFrame
+from phone_side.car.instruction_cache import Held, InstructionCache
+from phone_side.car.rate import RateKeeper, RateMeter
+from phone_side.car.watchdog import Watchdog, WatchdogConfig
+from shared import (
+    Clock,
+    Command,
+    Control,
+    ControlAction,
+    Mode,
+    ProtocolError,
+    Telemetry,
+    decode_as,
+)
+
+log = logging.getLogger(__name__)
+
+
+class Action(Protocol):
+    @property
+    def steering(self) -> float: ...
+    @property
+    def throttle(self) -> float: ...
+    @property
+    def command(self) -> Command: ...
+
+
+class Policy(Protocol):
+    """What the loop needs of a policy (phone_side.policy.DrivingPolicy, teleop, fakes)."""
+
+    def act(self, image_rgb: np.ndarray, instruction: Command | None) -> Action: ...
+
+
+@runtime_checkable
+class SplitPolicy(Protocol):
+    """A policy whose preprocessing can be timed apart from the network."""
+
+    def preprocess(self, image_rgb: np.ndarray) -> np.ndarray: ...
+    def act_preprocessed(self, input_rgb: np.ndarray, instruction: Command | None) -> Action: ...
+
+
+class Link(Protocol):
+    """The advisor link as the loop sees it (phone_side.car.advisor_link.ZenohLink, or an
+    evaluation's in-process stand-in). Every method returns at once."""
+
+    def offer_frame(self, job: FrameJob) -> bool: ...
+    def offer_telemetry(self, telemetry: Telemetry) -> None: ...
+    def poll_instructions(self) -> list[bytes]: ...
+    def poll_controls(self) -> list[bytes]: ...
+
+
+class FrameSink(Protocol):
+    """Takes each new frame with the action applied to it (the recorder)."""
+
+    def offer(self, frame: CameraFrame, steering: float, throttle: float) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class LoopConfig:
+    vehicle: str
+    rate_hz: float = 30.0
+    telemetry_hz: float = 5.0
+    advise_hz: float = 10.0  # 0: send no frames (no advisor)
+    inflight: int = 1  # unanswered frames at once; one older than max_age_s stops counting
+    max_age_s: float = 2.0
+    fallback_throttle_scale: float = 1.0
+    # Advised by an instruction older than this, throttle scales by this / age: the car goes
+    # no farther on one piece of advice than it would at full speed at this age. None: off.
+    full_speed_age_s: float | None = None
+    max_throttle: float = 1.0
+    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
+
+    def __post_init__(self) -> None:
+        if self.rate_hz <= 0 or self.telemetry_hz <= 0:
+            raise ValueError("rate_hz and telemetry_hz must be > 0")
+        if self.advise_hz < 0:
+            raise ValueError("advise_hz must be >= 0")
+        if self.inflight < 1:
+            raise ValueError("inflight must be >= 1")
+        if self.max_age_s <= 0:
+            raise ValueError("max_age_s must be > 0")
+        if not 0.0 <= self.fallback_throttle_scale <= 1.0:
+            raise ValueError("fallback_throttle_scale must be in [0, 1]")
+        if self.full_speed_age_s is not None and not self.full_speed_age_s > 0:
+            raise ValueError("full_speed_age_s must be > 0")
+        if not 0.0 <= self.max_throttle <= 1.0:
+            raise ValueError("max_throttle must be in [0, 1]")
+
+
+@dataclass(frozen=True, slots=True)
+class Inputs:
+    now_ns: int
+    frame: CameraFrame | None
+    held: Held | None
+    instruction_age_s: float | None  # of `held` at now_ns; None when nothing is held
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    mode: Mode
+    steering: float
+    throttle: float
+    command: Command | None  # the row of V the policy used; None when stopped
+    stop_reasons: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class TickTimes:
+    preprocess_ns: int
+    policy_ns: int
+    total_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class TickReport:
+    t_ns: int
+    decision: Decision
+    instruction_age_s: float | None
+    times: TickTimes
+
+
+def apply_limits(
+    steering: float,
+    throttle: float,
+    *,
+    mode: Mode,
+    config: LoopConfig,
+    age_s: float | None = None,
+) -> tuple[float, float]:
+    """Safety limits: clamp both, scale throttle without fresh advice or by the advice's age
+    (`age_s`, when advised), cap it, zero when stopped."""
+    if mode is Mode.STOPPED:
+        return 0.0, 0.0
+    steering = min(1.0, max(-1.0, steering))
+    throttle = min(1.0, max(0.0, throttle))
+    if mode is Mode.FALLBACK:
+        throttle *= config.fallback_throttle_scale
+    full_speed_age_s = config.full_speed_age_s
+    if (
+        mode is Mode.ADVISED
+        and full_speed_age_s is not None
+        and age_s is not None
+        and age_s > full_speed_age_s
+    ):
+        throttle *= full_speed_age_s / age_s
+    return steering, min(throttle, config.max_throttle)
+
+
+class ControlLoop:
+    def __init__(
+        self,
+        config: LoopConfig,
+        *,
+        camera: Camera,
+        actuator: Actuator,
+        policy: Policy,
+        clock: Clock,
+        link: Link | None = None,
+        recorder: FrameSink | None = None,
+    ) -> None:
+        self.config = config
+        self.camera = camera
+        self.actuator = actuator
+        self.policy = policy
+        self.clock = clock
+        self.link = link
+        self.recorder = recorder
+        self._split_policy = policy if isinstance(policy, SplitPolicy) else None
+        self.cache = InstructionCache(config.vehicle, clock, max_age_s=config.max_age_s)
+        self.watchdog = Watchdog(config.watchdog)
+        self.rate = RateMeter(window=round(config.rate_hz))
+        self._tick_ns = round(1e9 / config.rate_hz)
+        self._advise_ns = round(1e9 / config.advise_hz) if config.advise_hz > 0 else 0
+        self._telemetry_ns = round(1e9 / config.telemetry_hz)
+        self._next_advise_ns = 0
+        self._next_telemetry_ns = 0
+        self._seq = 0
+        self._last_sent_index = -1
+        self._last_recorded_index = -1
+        self.mode: Mode | None = None
+        self.last: TickReport | None = None
+        self.ticks = 0
+        self.frames_offered = 0
+        self.publisher_busy = 0
+        self.controls_rejected = 0
+        self.deadlines_missed = 0
+        self.ticks_by_mode = {mode: 0 for mode in Mode}
+
+    def reset(self) -> None:
+        """Start a new episode: forget the instruction in use and the frames sent (answers to
+        them are then unknown), keep the frame sequence increasing, keep latched stops."""
+        self.cache.clear()
+        self.rate.reset()
+        self._last_sent_index = -1
+        self._last_recorded_index = -1
+
+    # -- read ---------------------------------------------------------------------------------
+    def update(self) -> Inputs:
+        if self.link is not None:
+            for payload in self.link.poll_instructions():
+                self.cache.offer_payload(payload)
+            for payload in self.link.poll_controls():
+                self._handle_control(payload)
+        frame = self.camera.latest()
+        now_ns = self.clock.now_ns()  # after the frame, so no frame is newer than now
+        held = self.cache.current()
+        age_s = None if held is None else held.age_ns(now_ns) / 1e9
+        return Inputs(now_ns=now_ns, frame=frame, held=held, instruction_age_s=age_s)
+
+    def _handle_control(self, payload: bytes) -> None:
+        try:
+            control = decode_as(payload, Control)
+        except ProtocolError as err:
+            self.controls_rejected += 1
+            log.debug("control dropped: %s", err)
+            return
+        if control.vehicle != self.config.vehicle:
+            self.controls_rejected += 1
+            return
+        if control.action is ControlAction.STOP:
+            self.watchdog.stop(control.reason)
+        else:
+            self.watchdog.resume()
+
+    # -- compute ------------------------------------------------------------------------------
+    def step(self, inputs: Inputs) -> tuple[Decision, TickTimes]:
+        """Policy and safety for one tick; times are the preprocess and policy parts."""
+        t_start_ns = time.perf_counter_ns()
+        frame = inputs.frame
+        self.watchdog.note_camera(inputs.now_ns, None if frame is None else frame.t_capture_ns)
+        if self.watchdog.stopped or frame is None:
+            stopped = Decision(Mode.STOPPED, 0.0, 0.0, None, self.watchdog.reasons)
+            return stopped, TickTimes(0, 0, time.perf_counter_ns() - t_start_ns)
+        instruction = None if inputs.held is None else inputs.held.command
+        if self._split_policy is not None:
+            policy_input = self._split_policy.preprocess(frame.image_rgb)
+            t_pre_ns = time.perf_counter_ns()
+            action = self._split_policy.act_preprocessed(policy_input, instruction)
+        else:
+            t_pre_ns = t_start_ns
+            action = self.policy.act(frame.image_rgb, instruction)
+        t_policy_ns = time.perf_counter_ns()
+        mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
+        steering, throttle = apply_limits(
+            action.steering,
+            action.throttle,
+            mode=mode,
+            config=self.config,
+            age_s=inputs.instruction_age_s,
+        )
+        decision = Decision(mode, steering, throttle, action.command)
+        return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
+
+    # -- write --------------------------------------------------------------------------------
+    def publish(self, inputs: Inputs, decision: Decision) -> None:
+        self.actuator.apply(decision.steering, decision.throttle)
+        self._log_mode(decision)
+        frame = inputs.frame
+        if (
+            frame is not None
+            and self.recorder is not None
+            and frame.index != self._last_recorded_index
+        ):
+            self._last_recorded_index = frame.index
+            self.recorder.offer(frame, decision.steering, decision.throttle)
+        if self.link is None:
+            return
+        if frame is not None and self._advise_due(inputs.now_ns, frame):
+            self._offer_frame(inputs.now_ns, frame)
+        if inputs.now_ns >= self._next_telemetry_ns:
+            self._next_telemetry_ns = inputs.now_ns + self._telemetry_ns - self._tick_ns // 2
+            self.link.offer_telemetry(self._telemetry(inputs, decision))
+
+    def _advise_due(self, now_ns: int, frame: CameraFrame) -> bool:
+        return (
+            self._advise_ns > 0
+            and now_ns >= self._next_advise_ns
+            and frame.index != self._last_sent_index
+            and self.cache.unanswered() < self.config.inflight
+        )
+
+    def _offer_frame(self, now_ns: int, frame: CameraFrame) -> None:
+        assert self.link is not None
+        job = FrameJob(self._seq + 1, frame.t_capture_ns, frame.image_rgb, frame.meta)
+        if not self.link.offer_frame(job):
+            self.publisher_busy += 1  # the previous frame is still being encoded or sent
+            return
+        self._seq += 1
+        self.cache.note_sent(job.seq, job.t_capture_ns)
+        self._last_sent_index = frame.index
+        # Half a tick early, so an advise period that is a whole number of ticks is kept.
+        self._next_advise_ns = now_ns + self._advise_ns - self._tick_ns // 2
+        self.frames_offered += 1
+
+    def _telemetry(self, inputs: Inputs, decision: Decision) -> Telemetry:
+        return Telemetry(
+            vehicle=self.config.vehicle,
+            t_ns=inputs.now_ns,
+            mode=decision.mode,
+            steering=decision.steering,
+            throttle=decision.throttle,
+            command=decision.command,
+            instruction_age_s=inputs.instruction_age_s,
+            loop_hz=self.rate.hz,
+        )
+
+    def _log_mode(self, decision: Decision) -> None:
+        if decision.mode is not self.mode:
+            why = f" ({', '.join(decision.stop_reasons)})" if decision.stop_reasons else ""
+            log.info("mode %s -> %s%s", self.mode or "start", decision.mode, why)
+            self.mode = decision.mode
+
+    # -- one tick, and the paced loop ---------------------------------------------------------
+    def tick(self) -> TickReport:
+        """One read-compute-write; returns at once (an evaluation calls this directly)."""
+        t_start_ns = time.perf_counter_ns()
+        inputs = self.update()
+        decision, times = self.step(inputs)
+        self.publish(inputs, decision)
+        self.rate.tick(inputs.now_ns)
+        self.ticks += 1
+        self.ticks_by_mode[decision.mode] += 1
+        total_ns = time.perf_counter_ns() - t_start_ns
+        report = TickReport(
+            inputs.now_ns,
+            decision,
+            inputs.instruction_age_s,
+            TickTimes(times.preprocess_ns, times.policy_ns, total_ns),
+        )
+        self.last = report
+        return report
+
+    def run(
+        self,
+        stop: threading.Event,
+        *,
+        max_ticks: int | None = None,
+        until: Callable[[], bool] | None = None,
+        on_tick: Callable[[TickReport], None] | None = None,
+    ) -> int:
+        """Tick at `rate_hz` on the wall clock until `stop` is set, `max_ticks` ticks ran, or
+        `until()` holds; missed deadlines go to the watchdog. Returns the ticks run."""
+        keeper = RateKeeper(self.config.rate_hz)
+        ran = 0
+        last_lag_log_s = 0.0
+        while not stop.is_set() and (max_ticks is None or ran < max_ticks):
+            report = self.tick()
+            ran += 1
+            if on_tick is not None:
+                on_tick(report)
+            if until is not None and until():
+                break
+            missed = keeper.keep_time()
+            self.watchdog.note_deadline(missed)
+            self.deadlines_missed += missed
+            if missed and time.monotonic() - last_lag_log_s >= 1.0:
+                last_lag_log_s = time.monotonic()
+                log.warning(
+                    "loop lagging: %.1f ms late (%d deadlines missed of %d ticks)",
+                    keeper.last_lag_s * 1e3,
+                    keeper.missed_deadlines,
+                    keeper.frames,
+                )
+        return ran

@@ -1,0 +1,205 @@
+"""`codriver-car demo`: the whole system on one machine, in real time.
+
+Starts `codriver-server` (the embedded weight-free `vision` advisor) as a separate process,
+drives the simulated car through a scenario over zenoh with the shipped policy, prints the
+dashboard URL, and at the end prints the outcome and writes an animated GIF of the camera view
+with the instruction overlaid and a top-down plot of the path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from shared import CodriverError, Command, Mode
+
+if TYPE_CHECKING:
+    from phone_side.car.control_loop import TickReport
+    from phone_side.lab.sim.hallway_sim import Outcome
+
+GIF_EVERY_N_TICKS = 3  # 10 frames/s at the 30 Hz loop rate
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "demo", help="the simulated closed loop with the embedded advisor, in real time",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+    add = parser.add_argument
+    add("--scenario", default="zigzag", help="built-in scenario or JSON file (zigzag)")
+    add("--seed", type=int, default=0, help="scenario seed (0)")
+    add("--backend", choices=("vision", "oracle"), default="vision", help="advisor (vision)")
+    add("--policy", metavar="PATH", help="policy checkpoint (the shipped default)")
+    add("--out", type=Path, default=Path("runs/demo"), help="where the GIF and plot go")
+    add("--rate", type=float, default=30.0, help="control rate, Hz (30)")
+    add("--max-age", type=float, default=2.0, help="instruction max age, s (2)")
+    add("--http-port", type=int, default=0, help="dashboard port (0: a free one)")
+    add("--max-seconds", type=float, help="stop after this many seconds (the scenario's timeout)")
+    parser.set_defaults(func=run)
+
+
+@dataclass
+class Recording:
+    """What the demo keeps of each tick: overlaid frames for the GIF, poses for the map."""
+
+    frames: list[np.ndarray] = field(default_factory=list)
+    path: list[tuple[float, float, Command]] = field(default_factory=list)
+    ages_s: list[float] = field(default_factory=list)
+    ticks: int = 0
+    advised: int = 0
+
+
+def run(args: argparse.Namespace) -> int:
+    from phone_side.lab.evaluation.server_process import (
+        ServerProcess,
+        free_local_endpoint,
+        free_local_port,
+    )
+
+    endpoint = free_local_endpoint()
+    http_port = args.http_port or free_local_port()
+    server_args = ["--backend", args.backend, "--listen", endpoint,
+                   "--http", f"127.0.0.1:{http_port}", "--server-id", "demo",
+                   "--log-level", "WARNING"]  # fmt: skip
+    try:
+        with ServerProcess(server_args) as server:
+            print(f"advisor: codriver-server pid {server.pid}, backend {args.backend}")
+            print(f"dashboard: http://127.0.0.1:{http_port}/")
+            recording, outcome = _drive(args, endpoint)
+    except KeyboardInterrupt:
+        print("demo interrupted; the advisor process was stopped")
+        return 130
+    except (CodriverError, TimeoutError, OSError) as err:
+        print(f"codriver-car demo: error: {err}")
+        return 2
+    _report(args, recording, outcome)
+    return 0 if outcome is not None and outcome.kind == "success" else 1
+
+
+def _drive(args: argparse.Namespace, endpoint: str) -> tuple[Recording, Outcome | None]:
+    from phone_side.car.advisor_link import ZenohLink
+    from phone_side.car.control_loop import ControlLoop, LoopConfig
+    from phone_side.car.policy.inference import DrivingPolicy
+    from phone_side.car.watchdog import WatchdogConfig
+    from phone_side.lab.evaluation.trial import wait_for
+    from phone_side.lab.sim.hallway_sim import HallwaySim
+    from phone_side.lab.sim.platform import SimPlatform
+    from phone_side.lab.sim.scenario import load_scenario
+    from shared import MonotonicClock, SessionConfig, open_session
+
+    clock = MonotonicClock()
+    scenario = load_scenario(args.scenario)
+    policy = DrivingPolicy.load(args.policy, threads=1)
+    session_config = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
+    with (
+        open_session(session_config) as session,
+        ZenohLink(session, "demo-car") as link,
+        SimPlatform(HallwaySim(scenario, seed=args.seed, control_hz=args.rate), clock) as platform,
+    ):
+        wait_for(lambda: link.advisor_present, 15.0, "the advisor never subscribed")
+        # A late tick cannot hurt a simulated car (the simulation steps once per tick), so the
+        # missed-deadline stop is off, as `drive --platform sim` has it.
+        config = LoopConfig(
+            vehicle="demo-car", rate_hz=args.rate, max_age_s=args.max_age,
+            watchdog=WatchdogConfig(max_missed_deadlines=0),
+        )  # fmt: skip
+        loop = ControlLoop(
+            config,
+            camera=platform.camera, actuator=platform.actuator, policy=policy,
+            clock=clock, link=link,
+        )  # fmt: skip
+        platform.reset(args.seed)
+        recording = Recording()
+
+        def on_tick(report: TickReport) -> None:
+            recording.ticks += 1
+            x_m, y_m, _ = platform.sim.pose
+            command = report.decision.command or Command.MIDDLE
+            recording.path.append((x_m, y_m, command))
+            if report.decision.mode is Mode.ADVISED:
+                recording.advised += 1
+                if report.instruction_age_s is not None:
+                    recording.ages_s.append(report.instruction_age_s)
+            frame = platform.camera.latest()
+            if frame is not None and recording.ticks % GIF_EVERY_N_TICKS == 1:
+                recording.frames.append(_overlay(frame.image_rgb, report))
+
+        max_s = args.max_seconds or scenario.timeout_s + 1.0
+        print(f"driving {scenario.name} in real time at {args.rate:g} Hz (Ctrl-C stops)")
+        loop.run(
+            threading.Event(),
+            max_ticks=int(max_s * args.rate),
+            until=lambda: platform.done,
+            on_tick=on_tick,
+        )
+        return recording, platform.outcome
+
+
+def _overlay(image_rgb: np.ndarray, report: TickReport) -> np.ndarray:
+    """The frame with a bar on top: mode, command in use, and its age."""
+    import cv2
+
+    decision, age = report.decision, report.instruction_age_s
+    text = decision.mode.value.upper()
+    if decision.command is not None:
+        text += f" {decision.command.value}"
+    if age is not None:
+        text += f" {age:.1f}s"
+    canvas = image_rgb.copy()
+    colour = (40, 200, 40) if decision.mode is Mode.ADVISED else (230, 160, 20)
+    cv2.rectangle(canvas, (0, 0), (canvas.shape[1], 18), (0, 0, 0), -1)
+    cv2.putText(canvas, text, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
+    return canvas
+
+
+def _report(args: argparse.Namespace, recording: Recording, outcome: Outcome | None) -> None:
+    from PIL import Image
+
+    kind = "timeout" if outcome is None else outcome.kind
+    detail = outcome.detail if outcome is not None and outcome.kind == "collision" else ""
+    t_s = recording.ticks / args.rate if outcome is None else outcome.t_s
+    advised = recording.advised / recording.ticks if recording.ticks else 0.0
+    print(f"outcome: {kind}{f' ({detail})' if detail else ''} after {t_s:.1f} s")
+    print(f"advised {advised:.0%} of {recording.ticks} ticks", end="")
+    if recording.ages_s:
+        ages = np.asarray(recording.ages_s)
+        print(f"; instruction age p50 {np.percentile(ages, 50):.2f} s, "
+              f"p90 {np.percentile(ages, 90):.2f} s, max {ages.max():.2f} s")  # fmt: skip
+    else:
+        print()
+    args.out.mkdir(parents=True, exist_ok=True)
+    gif = args.out / f"{args.scenario}-camera.gif"
+    if recording.frames:
+        images = [Image.fromarray(frame) for frame in recording.frames]
+        images[0].save(gif, save_all=True, append_images=images[1:], duration=100, loop=0)
+        print(f"camera view with instructions: {gif}")
+    plot = args.out / f"{args.scenario}-path.png"
+    _plot_path(plot, args, recording, f"{kind} after {t_s:.1f} s, advised {advised:.0%}")
+    print(f"top-down path: {plot}")
+
+
+def _plot_path(path: Path, args: argparse.Namespace, recording: Recording, result: str) -> None:
+    import matplotlib.pyplot as plt
+
+    from phone_side.lab.sim.hallway_sim import HallwaySim
+    from phone_side.lab.sim.scenario import load_scenario
+    from phone_side.lab.sim.snapshot import draw_map
+
+    scenario = load_scenario(args.scenario)
+    with HallwaySim(scenario, seed=args.seed, width=32, height=16) as sim:
+        sim.reset()
+        groups = sim.groups
+    x_m, y_m, _ = recording.path[-1] if recording.path else (0.0, 0.0, Command.MIDDLE)
+    figure, axes = plt.subplots(figsize=(11, 4))
+    draw_map(axes, scenario, groups, recording.path, (x_m, y_m, 0.0))
+    axes.set_title(
+        f"{scenario.name}: the car's path, coloured by the command it drove with; {result}"
+    )
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,222 @@
+"""`codriver-car eval`: seeded closed-loop trials in simulation time through a real advisor.
+
+codriver-car eval --scenario zigzag --trials 30 --advisor server --backend oracle
+codriver-car eval --suite paper --out runs/paper
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from shared import CodriverError, SessionConfig
+
+if TYPE_CHECKING:
+    from phone_side.lab.evaluation.stats import TrialResult
+    from phone_side.lab.evaluation.suite import Batch
+
+BACKENDS = ("vision", "oracle")
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "eval",
+        help="closed-loop evaluation in simulation (success rates with 95 %% intervals)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--scenario", help="built-in scenario name or a scenario JSON file")
+    what.add_argument("--suite", choices=("paper", "tuning"), help="a predefined matrix")
+    parser.add_argument("--trials", type=int, default=30, help="trials per setting (30)")
+    parser.add_argument(
+        "--advisor",
+        choices=("none", "server", "fixed"),
+        default="server",
+        help="none: the policy alone; server: a codriver-server; fixed: --command for every frame",
+    )
+    parser.add_argument(
+        "--command", choices=("LEFT", "MIDDLE", "RIGHT"), help="the fixed advisor's instruction"
+    )
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="vision",
+        help="advisor backend of the server started for you (vision)",
+    )
+    parser.add_argument(
+        "--connect", metavar="ENDPOINT", help="use this running codriver-server, not a new one"
+    )
+    parser.add_argument(
+        "--latency",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="advisor latency in simulation seconds (0)",
+    )
+    parser.add_argument(
+        "--error-rate",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="chance an answer is flipped to a wrong one (0)",
+    )
+    parser.add_argument(
+        "--max-age",
+        type=float,
+        metavar="S",
+        help="instruction max age (default: max(2, latency + 1))",
+    )
+    parser.add_argument("--inflight", type=int, default=1, help="frames in flight (1)")
+    parser.add_argument("--advise-hz", type=float, default=10.0, help="frames/s to the advisor")
+    parser.add_argument(
+        "--fallback-throttle-scale",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="throttle scale while no fresh instruction is held (1)",
+    )
+    parser.add_argument(
+        "--max-throttle", type=float, default=1.0, metavar="T", help="throttle cap (1)"
+    )
+    parser.add_argument(
+        "--full-speed-age",
+        type=float,
+        metavar="S",
+        help="advised by an instruction older than S, throttle x S / age (off)",
+    )
+    parser.add_argument("--policy", metavar="PATH", help="policy checkpoint (shipped default)")
+    parser.add_argument("--seed", type=int, default=0, help="first trial's seed (0)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel worker processes (one per CPU core)",
+    )
+    parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="suite: write results.json, results.md, latency.png here",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from phone_side.lab.evaluation.report import print_summaries, write_suite_outputs
+    from phone_side.lab.evaluation.suite import paper_suite, single_batch, tuning_suite
+
+    if args.trials < 1 or args.workers < 1:
+        print("codriver-car eval: error: --trials and --workers must be >= 1")
+        return 2
+    try:
+        if args.suite is None:
+            batches = [single_batch(args)]
+        else:
+            batches = (paper_suite if args.suite == "paper" else tuning_suite)(args)
+        started = time.monotonic()
+        results = _run(batches, args)
+        elapsed_s = time.monotonic() - started
+    except (CodriverError, ValueError, TimeoutError, RuntimeError) as err:
+        print(f"codriver-car eval: error: {err}")
+        return 2
+    summaries = print_summaries(batches, results)
+    trials = sum(len(batch_results) for batch_results in results)
+    print(f"{trials} trials in {elapsed_s:.0f} s with {args.workers} workers")
+    payload: dict[str, Any] = {
+        "command": "codriver-car " + " ".join(sys.argv[1:]),
+        "elapsed_s": round(elapsed_s, 1),
+        "workers": args.workers,
+        "batches": [
+            {
+                "name": batch.name,
+                "backend": batch.backend,
+                "settings": batch.settings.to_json(),
+                **summary.to_json(),
+            }
+            for batch, summary in zip(batches, summaries, strict=True)
+        ],
+    }
+    if args.json is not None:
+        args.json.write_text(json.dumps(payload, indent=2))
+    if args.out is not None:
+        write_suite_outputs(args.out, batches, summaries, payload)
+    return 0
+
+
+def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResult]]:
+    """Start one advisor per backend (each under its own key prefix) unless --connect names
+    one, then run every batch over the worker processes."""
+    from tqdm import tqdm
+
+    from phone_side.lab.evaluation.journal import Journal
+    from phone_side.lab.evaluation.runner import run_batches
+    from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
+
+    backends = sorted({b.backend for b in batches if b.backend is not None})
+    with contextlib.ExitStack() as stack:
+        endpoints = [args.connect] if args.connect else []
+        if not args.connect:
+            for backend in backends:
+                endpoint = free_local_endpoint()
+                server_args = [
+                    "--backend",
+                    backend,
+                    "--listen",
+                    endpoint,
+                    "--http",
+                    "off",
+                    "--prefix",
+                    f"eval/{backend}",
+                    "--server-id",
+                    f"eval-{backend}",
+                    "--log-level",
+                    "WARNING",
+                ]
+                stack.enter_context(ServerProcess(server_args))
+                endpoints.append(endpoint)
+        session = (
+            SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=tuple(endpoints))
+            if endpoints
+            else None
+        )
+        journal = Journal(args.out / "trials.jsonl") if args.out is not None else None
+        results = [_by_seed(journal.done(b).values()) if journal else [] for b in batches]
+        pending = []  # (index in batches, batch, seeds still to run)
+        for index, batch in enumerate(batches):
+            seen = {result.seed for result in results[index]}
+            seeds = tuple(seed for seed in batch.seeds if seed not in seen)
+            if seeds:
+                pending.append((index, batch, seeds))
+        if journal is not None and any(results):
+            print(f"resuming: {sum(map(len, results))} trials already in {journal.path}")
+        total = sum(len(seeds) for _, _, seeds in pending)
+
+        def record(position: int, result: TrialResult) -> None:
+            progress.update()
+            if journal is not None:
+                journal.append(pending[position][1], result)
+
+        with tqdm(total=total, unit="trial", disable=args.no_progress) as progress:
+            fresh = run_batches(
+                [(batch.settings, seeds) for _, batch, seeds in pending],
+                session=session,
+                workers=max(1, min(args.workers, total)),
+                on_result=record,
+            )
+        for (index, _, _), batch_results in zip(pending, fresh, strict=True):
+            results[index] = _by_seed([*results[index], *batch_results])
+        return results
+
+
+def _by_seed(results: Iterable[TrialResult]) -> list[TrialResult]:
+    return sorted(results, key=lambda result: result.seed)

@@ -1,0 +1,117 @@
+"""The simulator as a car platform: `HallwaySim` behind the car's Camera and Actuator.
+
+The adapter steps the simulation when the actuator is applied (one control period of
+simulation time per tick) and its camera returns the newest rendered image, stamped on the
+car's clock, with the simulator's ground truth as frame metadata. `SIM` hands it to the car's
+`drive` and `record` as the `sim` platform kind.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+from phone_side.car.cameras import CameraFrame
+from phone_side.car.platforms import Platform, PlatformKind
+from shared import Clock
+
+if TYPE_CHECKING:  # the simulator imports PyBullet: only when a platform opens
+    from phone_side.lab.sim.hallway_sim import Outcome
+
+
+class Simulator(Protocol):
+    """The part of HallwaySim the adapter uses."""
+
+    def reset(self, seed: int | None = None) -> np.ndarray: ...
+    def step(self, steering: float, throttle: float) -> Any: ...
+    def frame_meta(self) -> dict[str, Any]: ...
+    def close(self) -> None: ...
+
+
+class SimPlatform:
+    """HallwaySim as a Camera (`.camera`) and an Actuator (`.actuator`), run in episodes."""
+
+    def __init__(self, sim: Simulator, clock: Clock) -> None:
+        self.sim = sim
+        self.clock = clock
+        self.camera = _SimCamera()
+        self.actuator = _SimActuator(self)
+        self.done = False
+        self.outcome: Outcome | None = None  # once an episode ended
+        self.steps = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode; the first image is the camera's newest frame."""
+        self.done, self.outcome, self.steps = False, None, 0
+        self._show(self.sim.reset(seed))
+
+    def close(self) -> None:
+        self.sim.close()
+
+    def __enter__(self) -> SimPlatform:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def as_platform(self) -> Platform:
+        return Platform(
+            "sim", self.camera, self.actuator, "sim", episodes=self, stepped=True,
+            closers=[self.close],
+        )  # fmt: skip
+
+    def drive(self, steering: float, throttle: float) -> None:
+        if self.done:  # the episode is over: hold still until the next reset
+            return
+        result = self.sim.step(steering, throttle)
+        self.steps += 1
+        self._show(result.image)
+        if result.done:
+            self.done, self.outcome = True, result.outcome
+
+    def _show(self, image_rgb: np.ndarray) -> None:
+        self.camera.put(image_rgb, self.clock.now_ns(), self.sim.frame_meta())
+
+
+class _SimCamera:
+    def __init__(self) -> None:
+        self._latest: CameraFrame | None = None
+        self._index = 0
+
+    def put(self, image_rgb: np.ndarray, t_capture_ns: int, meta: dict[str, Any]) -> None:
+        self._latest = CameraFrame(image_rgb, t_capture_ns, self._index, meta)
+        self._index += 1
+
+    def latest(self) -> CameraFrame | None:
+        return self._latest
+
+    def close(self) -> None:
+        self._latest = None
+
+
+class _SimActuator:
+    def __init__(self, platform: SimPlatform) -> None:
+        self._platform = platform
+
+    def apply(self, steering: float, throttle: float) -> None:
+        self._platform.drive(steering, throttle)
+
+    def close(self) -> None:
+        """Nothing to bring to a standstill; the simulator is closed by its platform."""
+
+
+def _add_args(group: argparse._ArgumentGroup) -> None:
+    group.add_argument("--scenario", default="S010", help="simulator scenario")
+
+
+def _open(args: argparse.Namespace, clock: Clock) -> Platform:
+    from phone_side.lab.sim.hallway_sim import HallwaySim
+    from phone_side.lab.sim.scenario import load_scenario
+
+    sim = HallwaySim(load_scenario(args.scenario), seed=args.seed, control_hz=args.rate)
+    return SimPlatform(sim, clock).as_platform()
+
+
+SIM = PlatformKind("sim", _add_args, _open)

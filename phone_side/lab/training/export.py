@@ -1,0 +1,90 @@
+"""Export a policy checkpoint to TorchScript or ONNX, and check the copy against PyTorch.
+
+The exported graph is `ExportedPolicy`: input `image` (B, 160, 320, 3) uint8 RGB already through
+the checkpoint's camera profile; outputs `V` (B, 3, 2) and `p` (B, 3). Batch size is dynamic.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from phone_side.car.policy.checkpoint import load_checkpoint
+from phone_side.car.policy.model import ExportedPolicy
+
+ExportFormat = Literal["torchscript", "onnx"]
+_SUFFIX = {"torchscript": ".ts", "onnx": ".onnx"}
+
+
+def _probe_images(h: int, w: int, n: int = 4, seed: int = 0) -> torch.Tensor:
+    """(n, h, w, 3) uint8 random frames for tracing and the parity check."""
+    return torch.from_numpy(np.random.default_rng(seed).integers(0, 256, (n, h, w, 3), np.uint8))
+
+
+def _run_exported(path: Path, fmt: ExportFormat, images: torch.Tensor) -> list[np.ndarray]:
+    if fmt == "torchscript":
+        module = torch.jit.load(str(path))
+        with torch.inference_mode():
+            return [t.numpy() for t in module(images)]
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    return list(session.run(["V", "p"], {"image": images.numpy()}))
+
+
+def _write(wrapper: ExportedPolicy, example: torch.Tensor, fmt: ExportFormat, path: Path) -> None:
+    if fmt == "torchscript":
+        with torch.no_grad():
+            torch.jit.trace(wrapper, example).save(str(path))
+        return
+    torch.onnx.export(
+        wrapper,
+        (example,),
+        str(path),
+        input_names=["image"],
+        output_names=["V", "p"],
+        dynamic_axes={"image": {0: "batch"}, "V": {0: "batch"}, "p": {0: "batch"}},
+        opset_version=17,
+        dynamo=False,  # the torch.export-based exporter needs onnxscript, not a dependency here
+    )
+
+
+def export_policy(
+    model_path: str | Path, fmt: ExportFormat, out: str | Path | None = None
+) -> tuple[Path, float]:
+    """Write the exported model (default: MODEL with .ts/.onnx) and a .json sidecar (profile,
+    input layout); returns (path, max abs difference of V and p against PyTorch)."""
+    if fmt not in _SUFFIX:
+        raise ValueError(f"format must be torchscript or onnx, got {fmt!r}")
+    ckpt = load_checkpoint(model_path)
+    wrapper = ExportedPolicy(ckpt.build()).train(False)
+    h, w = ckpt.model_config.image_hw
+    images = _probe_images(h, w)
+    out_path = Path(out) if out is not None else Path(model_path).with_suffix(_SUFFIX[fmt])
+    with torch.inference_mode():
+        expected = [t.numpy() for t in wrapper(images)]
+    with warnings.catch_warnings():
+        # The graph is traced for the configured input size, so the size check in ViT.forward
+        # becoming a constant is intended; TorchScript and the TorchScript-based ONNX exporter
+        # warn that they are deprecated upstream (see docs/policy.md).
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        _write(wrapper, images[:1], fmt, out_path)
+    got = _run_exported(out_path, fmt, images)
+    max_abs_diff = max(float(np.abs(a - b).max()) for a, b in zip(expected, got, strict=True))
+    sidecar = {
+        "source_checkpoint": str(model_path),
+        "format": fmt,
+        "camera_profile": ckpt.camera_profile,
+        "input": {"name": "image", "shape": ["batch", h, w, 3], "dtype": "uint8", "layout": "RGB"},
+        "outputs": {"V": ["batch", 3, 2], "p": ["batch", 3]},
+        "rows": ["LEFT", "MIDDLE", "RIGHT"],
+        "parity_max_abs_diff": max_abs_diff,
+    }
+    out_path.with_name(out_path.name + ".json").write_text(json.dumps(sidecar, indent=2) + "\n")
+    return out_path, max_abs_diff

@@ -1,0 +1,329 @@
+"""Train the policy on route datasets with the paper's loss; resumable, with held-out routes.
+
+The split is by route (never by frame: neighbouring frames are near copies) and per label, so
+validation sees every route type. Every epoch writes a resumable training state beside the
+model; the model file holds the weights with the best validation loss so far.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from phone_side.car.camera_profiles import CameraProfile, get_profile
+from phone_side.car.dataset import Dataset, DatasetError, Route, load_dataset, read_image_rgb
+from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
+from phone_side.car.policy.model import PolicyNet, to_input
+from phone_side.car.policy.vit import SIZES
+from phone_side.lab.training.augment import AugmentConfig, augment
+from phone_side.lab.training.loss import policy_loss
+from phone_side.lab.training.pretrained import (
+    PIXEL_STATS,
+    detect_format,
+    load_pretrained,
+    read_state_dict,
+)
+from shared import Command
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    data: str
+    out: str
+    size: str = "micro"  # a key of vit.SIZES
+    pretrained: str | None = None  # local torchvision/timm ViT state dict for the backbone
+    camera_profile: str | None = None  # None: the one all routes name
+    epochs: int = 12
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 0.05
+    warmup_frac: float = 0.05  # of all steps, linear warm-up before the cosine decay
+    k: float = 0.5  # weight of -log p[c] against the two squared action errors
+    val_frac: float = 0.15  # of each label's routes held out
+    frame_stride: int = 1  # use every n-th frame of each route
+    seed: int = 0
+    threads: int = 2
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def __post_init__(self) -> None:
+        if self.size not in SIZES:
+            raise ValueError(f"unknown size {self.size!r}; known: {sorted(SIZES)}")
+        if self.epochs < 1 or self.batch_size < 1 or self.frame_stride < 1:
+            raise ValueError("epochs, batch_size and frame_stride must be >= 1")
+        if not 0.0 <= self.val_frac < 1.0:
+            raise ValueError(f"val_frac must be in [0, 1), got {self.val_frac}")
+        if self.k < 0:
+            raise ValueError(f"k must be >= 0, got {self.k}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        d = dict(d)
+        d["augment"] = AugmentConfig(**d.get("augment", {}))
+        return cls(**d)
+
+
+def state_path(out: str | Path) -> Path:
+    """Where the resumable training state of model `out` lives (removed when training ends)."""
+    out = Path(out)
+    return out.with_name(out.name + ".state")
+
+
+def split_routes(
+    routes: list[Route], val_frac: float, seed: int
+) -> tuple[list[Route], list[Route]]:
+    """Per label: hold out round(val_frac * n) routes (>= 1 when n >= 2 and val_frac > 0)."""
+    rng = np.random.default_rng(seed)
+    train, val = [], []
+    for command in Command:
+        group = [r for r in routes if r.label is command]
+        order = rng.permutation(len(group))
+        n_val = round(val_frac * len(group))
+        if val_frac > 0 and len(group) >= 2:
+            n_val = max(1, n_val)
+        val += [group[i] for i in order[:n_val]]
+        train += [group[i] for i in order[n_val:]]
+    return train, val
+
+
+@dataclass
+class Samples:
+    """Preprocessed frames in memory: images (N, 160, 320, 3) uint8 and their targets."""
+
+    images: np.ndarray
+    labels: np.ndarray  # (N,) int64, Command.row
+    steering: np.ndarray  # (N,) float32
+    throttle: np.ndarray  # (N,) float32
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+
+def load_samples(routes: list[Route], profile: CameraProfile, stride: int, desc: str) -> Samples:
+    frames = [(r.label, f) for r in routes for f in r.frames[::stride]]
+    images = np.empty((len(frames), profile.out_height, profile.out_width, 3), np.uint8)
+    for i, (_, f) in enumerate(tqdm(frames, desc=f"loading {desc}", unit="img", leave=False)):
+        images[i] = profile.apply(read_image_rgb(f.image_path))
+    return Samples(
+        images=images,
+        labels=np.array([c.row for c, _ in frames], np.int64),
+        steering=np.array([f.steering for _, f in frames], np.float32),
+        throttle=np.array([f.throttle for _, f in frames], np.float32),
+    )
+
+
+def make_batch(
+    s: Samples, idx: np.ndarray, aug: AugmentConfig | None, rng: np.random.Generator
+) -> tuple[torch.Tensor, ...]:
+    """(x (B, 3, H, W) float, label (B,), steering (B,), throttle (B,)); augmented if aug."""
+    images, labels, steering = s.images[idx], s.labels[idx], s.steering[idx].copy()
+    if aug is not None:
+        images = images.copy()
+        labels = labels.copy()
+        for j in range(len(idx)):
+            images[j], c, steering[j] = augment(
+                images[j], Command.from_row(int(labels[j])), float(steering[j]), aug, rng
+            )
+            labels[j] = c.row
+    return (
+        to_input(torch.from_numpy(images)),
+        torch.from_numpy(labels),
+        torch.from_numpy(steering),
+        torch.from_numpy(s.throttle[idx]),
+    )
+
+
+@torch.inference_mode()
+def evaluate(net: PolicyNet, s: Samples, k: float, batch_size: int) -> dict[str, float]:
+    """Offline metrics: the loss, class accuracy, and action MSE of each class's own row of V."""
+    net.train(False)
+    sums: dict[str, float] = {"loss": 0.0, "correct": 0.0}
+    per_class = np.zeros((3, 3))  # rows: class; cols: count, steer sq err, throttle sq err
+    rng = np.random.default_rng(0)
+    for start in range(0, len(s), batch_size):
+        idx = np.arange(start, min(start + batch_size, len(s)))
+        x, label, steering, throttle = make_batch(s, idx, None, rng)
+        V, logits = net(x)
+        loss, _ = policy_loss(V, logits, label, steering, throttle, k)
+        sums["loss"] += float(loss) * len(idx)
+        sums["correct"] += float((logits.argmax(-1) == label).sum())
+        V_c = V[torch.arange(len(idx)), label]  # (B, 2)
+        for c in range(3):
+            m = label == c
+            per_class[c] += [
+                float(m.sum()),
+                float(((V_c[m, 0] - steering[m]) ** 2).sum()),
+                float(((V_c[m, 1] - throttle[m]) ** 2).sum()),
+            ]
+    n = max(len(s), 1)
+    metrics = {"loss": sums["loss"] / n, "class_acc": sums["correct"] / n, "samples": len(s)}
+    for c in Command:
+        count, steer, thr = per_class[c.row]
+        if count:
+            metrics[f"steer_mse_{c.value}"] = float(steer / count)
+            metrics[f"throttle_mse_{c.value}"] = float(thr / count)
+    return metrics
+
+
+def _fmt(metrics: dict[str, float]) -> str:
+    return json.dumps({k: round(v, 5) for k, v in metrics.items()})
+
+
+def build_net(cfg: TrainConfig) -> PolicyNet:
+    vit_cfg = SIZES[cfg.size]
+    if cfg.pretrained is None:
+        return PolicyNet(vit_cfg)
+    weights = read_state_dict(cfg.pretrained)
+    fmt = detect_format(weights)
+    mean, std = PIXEL_STATS[fmt]
+    net = PolicyNet(replace(vit_cfg, pixel_mean=mean, pixel_std=std))
+    load_pretrained(net.backbone, weights)
+    log.info("backbone initialised from %s weights %s", fmt, cfg.pretrained)
+    return net
+
+
+def resolve_profile(cfg: TrainConfig, dataset: Dataset) -> str:
+    """The profile to train with: the option, or the single one every route names."""
+    names = sorted({r.camera_profile for r in dataset.routes})
+    name = cfg.camera_profile
+    if name is None:
+        if len(names) != 1:
+            raise DatasetError(f"routes use several camera profiles {names}; pass --camera-profile")
+        name = names[0]
+    try:
+        return get_profile(name).name
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
+
+
+def lr_lambda(total_steps: int, warmup_frac: float) -> Callable[[int], float]:
+    """Linear warm-up, then cosine decay to 0 at total_steps (a LambdaLR multiplier)."""
+    warmup = max(1, int(warmup_frac * total_steps))
+
+    def f(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        progress = (step - warmup) / max(1, total_steps - warmup)
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+    return f
+
+
+def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
+    """Train and write cfg.out; returns the final validation metrics (plus timing figures)."""
+    torch.set_num_threads(cfg.threads)
+    state_file = state_path(cfg.out)
+    state: dict[str, Any] | None = None
+    if resume and state_file.is_file():
+        state = torch.load(state_file, map_location="cpu", weights_only=True)
+        epochs = cfg.epochs
+        cfg = replace(TrainConfig.from_dict(state["config"]), epochs=epochs)
+        log.info("resuming from %s at epoch %d", state_file, state["epoch"])
+    elif resume:
+        log.warning("no training state at %s; starting afresh", state_file)
+
+    dataset = load_dataset(cfg.data)
+    log.info("dataset %s: %s", cfg.data, dataset.summary())
+    if not dataset.routes:
+        raise DatasetError(f"no complete routes in {cfg.data}")
+    profile_name = resolve_profile(cfg, dataset)
+    profile = get_profile(profile_name)
+    train_routes, val_routes = split_routes(dataset.routes, cfg.val_frac, cfg.seed)
+    train_s = load_samples(train_routes, profile, cfg.frame_stride, "train")
+    val_s = load_samples(val_routes, profile, cfg.frame_stride, "val")
+    log.info(
+        "train %d frames (%d routes), val %d frames (%d routes: %s)",
+        len(train_s),
+        len(train_routes),
+        len(val_s),
+        len(val_routes),
+        [r.id for r in val_routes],
+    )
+
+    net = build_net(cfg)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = math.ceil(len(train_s) / cfg.batch_size)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lr_lambda(cfg.epochs * steps_per_epoch, cfg.warmup_frac)
+    )
+    start_epoch, best_loss, best_sd, best_metrics = 0, math.inf, None, {}
+    train_time_s = 0.0
+    if state is not None:
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        start_epoch, best_loss = state["epoch"], state["best_loss"]
+        best_sd, best_metrics = state["best_model"], state["best_metrics"]
+        train_time_s = state["train_time_s"]
+
+    def checkpoint(sd: dict[str, torch.Tensor], metrics: dict[str, Any]) -> Checkpoint:
+        return Checkpoint(
+            model_config=net.cfg,
+            camera_profile=profile_name,
+            state_dict=sd,
+            train={**cfg.to_dict(), "val_routes": [r.id for r in val_routes]},
+            metrics=metrics,
+        )
+
+    throughput = 0.0
+    for epoch in range(start_epoch, cfg.epochs):
+        net.train()
+        rng = np.random.default_rng([cfg.seed, epoch])  # per-epoch stream: resume repeats it
+        order = rng.permutation(len(train_s))
+        t0 = time.monotonic()
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
+        for step in bar:
+            idx = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
+            x, label, steering, throttle = make_batch(train_s, idx, cfg.augment, rng)
+            V, logits = net(x)
+            loss, parts = policy_loss(V, logits, label, steering, throttle, cfg.k)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+            opt.step()
+            sched.step()
+            bar.set_postfix(loss=f"{loss.item():.4f}", nll=f"{parts['nll'].item():.3f}")
+        epoch_s = time.monotonic() - t0
+        train_time_s += epoch_s
+        throughput = len(train_s) / epoch_s
+        metrics = evaluate(net, val_s if len(val_s) else train_s, cfg.k, 64)
+        metrics.update(epoch=epoch + 1, train_samples_per_s=throughput)
+        log.info(
+            "epoch %d: %s", epoch + 1, json.dumps({k: round(v, 5) for k, v in metrics.items()})
+        )
+        if metrics["loss"] < best_loss or not len(val_s):
+            best_loss, best_metrics = metrics["loss"], metrics
+            best_sd = {k: v.clone() for k, v in net.state_dict().items()}
+            save_checkpoint(cfg.out, checkpoint(best_sd, best_metrics))
+        torch.save(
+            {
+                "config": cfg.to_dict(),
+                "epoch": epoch + 1,
+                "model": net.state_dict(),
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "best_loss": best_loss,
+                "best_model": best_sd,
+                "best_metrics": best_metrics,
+                "train_time_s": train_time_s,
+            },
+            state_file,
+        )
+    state_file.unlink(missing_ok=True)
+    result = {**best_metrics, "train_time_s": train_time_s, "last_train_samples_per_s": throughput}
+    log.info("wrote %s: %s", cfg.out, json.dumps(result))
+    return result

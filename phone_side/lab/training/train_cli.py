@@ -1,0 +1,64 @@
+"""`codriver-car train --data DIR --out MODEL`: train the policy (torch loads only when run)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train the driving policy on a route dataset (the paper's loss)",
+        description="Train the policy on DIR (docs/dataset.md) and write MODEL. Interrupted "
+        "runs continue with --resume. Prints the validation metrics as JSON at the end.",
+    )
+    p.add_argument("--data", required=True, help="dataset folder of routes")
+    p.add_argument("--out", required=True, help="model file to write (.pt)")
+    p.add_argument("--size", default="micro", help="backbone size: micro, mini, tiny, small, base")
+    p.add_argument("--pretrained", help="local torchvision/timm ViT state dict for the backbone")
+    p.add_argument("--camera-profile", help="override the profile the routes name")
+    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--k", type=float, default=0.5, help="weight of -log p[c] in the loss")
+    p.add_argument("--val-frac", type=float, default=0.15, help="routes held out per label")
+    p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--resume", action="store_true", help="continue from MODEL.state if present")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from phone_side.car.dataset import DatasetError
+    from phone_side.lab.training.pretrained import PretrainedWeightsError
+    from phone_side.lab.training.train import TrainConfig, train
+
+    try:
+        cfg = TrainConfig(
+            data=args.data,
+            out=args.out,
+            size=args.size,
+            pretrained=args.pretrained,
+            camera_profile=args.camera_profile,
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            lr=args.lr,
+            k=args.k,
+            val_frac=args.val_frac,
+            frame_stride=args.frame_stride,
+            seed=args.seed,
+            threads=args.threads,
+        )
+    except ValueError as e:  # a bad option value
+        print(f"error: {e}")
+        return 2
+    try:
+        metrics = train(cfg, resume=args.resume)
+    except (DatasetError, PretrainedWeightsError) as e:
+        print(f"error: {e}")
+        return 2
+    print(json.dumps(metrics))
+    return 0

@@ -1,0 +1,66 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from phone_side.car.camera_profiles import PROFILES
+from phone_side.car.policy.checkpoint import Checkpoint, CheckpointError, save_checkpoint
+from phone_side.car.policy.inference import DrivingPolicy
+from phone_side.car.policy.model import PolicyNet
+from shared import Command
+from tests.policy_fixtures import TINY
+
+
+@pytest.fixture
+def policy(tiny_net: PolicyNet) -> DrivingPolicy:
+    return DrivingPolicy(tiny_net, PROFILES["sim"], threads=1)
+
+
+def _frame(seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, (160, 320, 3), np.uint8)
+
+
+def test_instruction_selects_its_row(policy: DrivingPolicy) -> None:
+    frame = _frame()
+    for command in Command:
+        out = policy.act(frame, command)
+        assert out.command is command
+        assert (out.steering, out.throttle) == out.values[command.row]
+    assert -1 <= out.steering <= 1 and 0 <= out.throttle <= 1
+    assert abs(sum(out.probs) - 1) < 1e-5
+
+
+def test_argmax_without_instruction(policy: DrivingPolicy) -> None:
+    out = policy.act(_frame())
+    assert out.command.row == int(np.argmax(out.probs))
+    assert (out.steering, out.throttle) == out.values[out.command.row]
+
+
+def test_sampling_is_seeded(tiny_net: PolicyNet) -> None:
+    def run(seed: int) -> list[Command]:
+        p = DrivingPolicy(tiny_net, PROFILES["sim"], threads=1, choose="sample", seed=seed)
+        return [p.act(_frame(i % 3)).command for i in range(30)]
+
+    assert run(7) == run(7)
+    assert len(set(run(7))) > 1  # the tiny net's p is not one-hot: sampling varies
+
+
+def test_checkpoint_profile_is_applied(tmp_path: Path, tiny_net: PolicyNet) -> None:
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, Checkpoint(TINY, "iphone", tiny_net.state_dict()))
+    policy = DrivingPolicy.load(path, threads=1)
+    raw = np.zeros((480, 640, 3), np.uint8)
+    out = policy.act(raw, Command.RIGHT)
+    assert out.command is Command.RIGHT
+    with pytest.raises(ValueError, match="iphone"):
+        policy.act(np.zeros((160, 320, 3), np.uint8))
+
+
+def test_missing_default_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    import phone_side.car.policy.inference as inference
+
+    monkeypatch.setattr(inference, "DEFAULT_MODEL_PATH", tmp_path / "default.pt")
+    with pytest.raises(CheckpointError, match="codriver-car train"):
+        DrivingPolicy.load()

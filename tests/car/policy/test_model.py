@@ -1,0 +1,43 @@
+from __future__ import annotations
+
+import torch
+
+from phone_side.car.policy.model import PolicyNet
+from phone_side.car.policy.vit import SIZES, ViT, ViTConfig, resize_pos_embed
+from tests.policy_fixtures import TINY
+
+
+def test_heads_shapes_and_bounds(tiny_net: PolicyNet) -> None:
+    with torch.no_grad():
+        tiny_net.action_head.bias.fill_(30.0)  # push pre-activations far out
+        V, logits = tiny_net(torch.rand(3, 3, 32, 64))
+    assert V.shape == (3, 3, 2) and logits.shape == (3, 3)
+    assert V[..., 0].abs().max() <= 1.0 and V[..., 1].min() >= 0.0 and V[..., 1].max() <= 1.0
+
+
+def test_non_square_grid() -> None:
+    vit = ViT(ViTConfig(dim=32, depth=1, heads=2, patch=16, image_hw=(160, 320)))
+    assert vit.grid_hw == (10, 20) and vit.pos_embed.shape == (1, 1 + 200, 32)
+    assert vit(torch.rand(2, 3, 160, 320)).shape == (2, 32)
+
+
+def test_other_input_size_interpolates_position_embedding() -> None:
+    vit = ViT(TINY).eval()
+    assert vit(torch.rand(1, 3, 64, 64)).shape == (1, 32)  # 4x4 grid instead of 2x4
+
+
+def test_resize_pos_embed_keeps_class_slot_and_constant_fields() -> None:
+    pos = torch.randn(1, 1 + 14 * 14, 8)
+    pos[:, 1:] = 0.25  # a constant field stays constant under interpolation
+    out = resize_pos_embed(pos, (14, 14), (10, 20))
+    assert out.shape == (1, 201, 8)
+    assert torch.equal(out[:, 0], pos[:, 0])
+    assert torch.allclose(out[:, 1:], torch.full_like(out[:, 1:], 0.25), atol=1e-6)
+
+
+def test_base_size_is_vit_b16() -> None:
+    with torch.device("meta"):
+        net = PolicyNet(SIZES["base"])
+    backbone = sum(p.numel() for p in net.backbone.parameters())
+    # ViT-B/16 has 85.8M backbone parameters at 224x224 (197 positions); ours has 201 positions
+    assert abs(backbone - 85_798_656 - 4 * 768) < 10

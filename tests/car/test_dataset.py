@@ -1,0 +1,138 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from phone_side.car.dataset import DatasetError, RouteWriter, load_dataset, read_image_rgb
+from shared import Command
+from tests.policy_fixtures import write_synthetic_dataset
+
+
+def _write(root: Path, route_id: str = "r0", frames: int = 3, **kw: object) -> None:
+    kw = {"label": Command.LEFT, "source": "test", "camera_profile": "sim", **kw}
+    with RouteWriter(root, route_id, **kw) as w:  # type: ignore[arg-type]
+        for t in range(frames):
+            w.add(np.full((160, 320, 3), 10 * t, np.uint8), 100 + t, -0.25 * t, 0.5)
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    _write(tmp_path, extra={"scenario": "S010", "seed": 3})
+    ds = load_dataset(tmp_path)
+    assert ds.skipped_incomplete == []
+    (route,) = ds.routes
+    assert (route.id, route.label, route.source, route.camera_profile) == (
+        "r0",
+        Command.LEFT,
+        "test",
+        "sim",
+    )
+    assert route.extra == {"scenario": "S010", "seed": 3}
+    assert [f.t_ns for f in route.frames] == [100, 101, 102]
+    assert [f.steering for f in route.frames] == [0.0, -0.25, -0.5]
+    image = read_image_rgb(route.frames[2].image_path)
+    assert image.shape == (160, 320, 3) and abs(int(image.mean()) - 20) <= 2
+
+
+def test_colour_order_is_rgb(tmp_path: Path) -> None:
+    with RouteWriter(tmp_path, "red", label=Command.MIDDLE, source="t", camera_profile="sim") as w:
+        image = np.zeros((16, 16, 3), np.uint8)
+        image[..., 0] = 255
+        w.add(image, 1, 0.0, 0.0)
+    back = read_image_rgb(load_dataset(tmp_path).routes[0].frames[0].image_path)
+    assert back[..., 0].mean() > 240 and back[..., 2].mean() < 15
+
+
+def test_interrupted_route_is_counted_not_loaded(tmp_path: Path) -> None:
+    _write(tmp_path, "good")
+    with (
+        pytest.raises(KeyboardInterrupt),
+        RouteWriter(tmp_path, "cut", label=Command.RIGHT, source="t", camera_profile="sim") as w,
+    ):
+        w.add(np.zeros((8, 8, 3), np.uint8), 1, 0.0, 0.0)
+        raise KeyboardInterrupt
+    ds = load_dataset(tmp_path)
+    assert [r.id for r in ds.routes] == ["good"]
+    assert ds.skipped_incomplete == ["cut"]
+    assert "1 incomplete" in ds.summary()
+    # the rows written before the interruption are on disk
+    assert (tmp_path / "cut" / "frames.csv").read_text().count("\n") == 2
+
+
+def test_refuses_to_overwrite(tmp_path: Path) -> None:
+    _write(tmp_path)
+    with pytest.raises(FileExistsError):
+        _write(tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("image", "t_ns", "steering", "throttle"),
+    [
+        (np.zeros((8, 8), np.uint8), 5, 0.0, 0.0),
+        (np.zeros((8, 8, 3), np.float32), 5, 0.0, 0.0),
+        (np.zeros((8, 8, 3), np.uint8), 1, 0.0, 0.0),  # not after the first frame's t_ns=1
+        (np.zeros((8, 8, 3), np.uint8), 5, 1.5, 0.0),
+        (np.zeros((8, 8, 3), np.uint8), 5, 0.0, -0.1),
+        (np.zeros((8, 8, 3), np.uint8), 5, float("nan"), 0.0),
+    ],
+)
+def test_add_validates(
+    tmp_path: Path, image: np.ndarray, t_ns: int, steering: float, throttle: float
+) -> None:
+    with RouteWriter(tmp_path, "r", label=Command.LEFT, source="t", camera_profile="sim") as w:
+        w.add(np.zeros((8, 8, 3), np.uint8), 1, 0.0, 0.0)
+        with pytest.raises(ValueError):
+            w.add(image, t_ns, steering, throttle)
+
+
+def test_bad_route_id(tmp_path: Path) -> None:
+    with pytest.raises(ValueError):
+        RouteWriter(tmp_path, "../evil", label=Command.LEFT, source="t", camera_profile="sim")
+
+
+def _corrupt(root: Path, what: str) -> Path:
+    route = root / "r000"
+    if what == "route.json":
+        (route / "route.json").write_text("{not json")
+        return route / "route.json"
+    if what == "no route.json":
+        (route / "route.json").unlink()
+        return route / "route.json"
+    if what == "frames.csv row":
+        with open(route / "frames.csv", "a") as f:
+            f.write("5,oops,0,0\n")
+        return route / "frames.csv"
+    if what == "missing image":
+        (route / "images" / "000002.jpg").unlink()
+        return route / "images" / "000002.jpg"
+    if what == "row count":
+        meta = json.loads((route / "route.json").read_text())
+        meta["frames"] = 99
+        (route / "route.json").write_text(json.dumps(meta))
+        return route / "frames.csv"
+    raise AssertionError(what)
+
+
+@pytest.mark.parametrize(
+    "what", ["route.json", "no route.json", "frames.csv row", "missing image", "row count"]
+)
+def test_corruption_names_the_file(tmp_path: Path, what: str) -> None:
+    write_synthetic_dataset(tmp_path, routes=2, frames=3)
+    bad = _corrupt(tmp_path, what)
+    with pytest.raises(DatasetError, match=str(bad)):
+        load_dataset(tmp_path)
+
+
+def test_corrupt_jpeg_names_the_file(tmp_path: Path) -> None:
+    write_synthetic_dataset(tmp_path, routes=1, frames=2)
+    image = tmp_path / "r000" / "images" / "000001.jpg"
+    image.write_bytes(b"not a jpeg")
+    with pytest.raises(DatasetError, match=str(image)):
+        read_image_rgb(load_dataset(tmp_path).routes[0].frames[1].image_path)
+
+
+def test_missing_root(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="not found"):
+        load_dataset(tmp_path / "nope")

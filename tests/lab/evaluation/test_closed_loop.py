@@ -1,0 +1,100 @@
+"""The evaluation and the demo through a real `codriver-server` process over zenoh."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from phone_side.cli import main
+from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
+from phone_side.lab.evaluation.trial import Driver, TrialSettings
+from shared import SessionConfig, open_session
+
+
+def test_advice_is_never_applied_before_capture_plus_latency(random_policy: Path) -> None:
+    endpoint = free_local_endpoint()
+    latency_s = 0.4
+    settings = TrialSettings(
+        scenario="zigzag", advisor="server", latency_s=latency_s, max_age_s=2.0,
+        policy=str(random_policy),
+    )  # fmt: skip
+    car = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
+    with (
+        ServerProcess(["--backend", "oracle", "--listen", endpoint, "--http", "off"]),
+        open_session(car) as session,
+        Driver(settings, vehicle="latency-check", session=session) as driver,
+    ):
+        results = [driver.run(seed) for seed in (0, 1)]
+        assert driver.gate is not None and driver.gate.lost == 0
+    for result in results:
+        assert result.advised_ticks > 0, result
+        # Age = car clock now - capture time of the frame answered: never below the latency.
+        assert min(result.instruction_ages_s) >= latency_s
+        assert max(result.instruction_ages_s) <= 2.0
+        # Until the first answer is due the car drives on its own head.
+        assert result.advised_ticks <= result.ticks - round(latency_s * 30)
+
+
+def test_eval_cli_runs_seeded_trials_in_parallel_and_writes_json(
+    random_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "eval.json"
+    policy = str(random_policy)
+    argv = ["eval", "--scenario", "S010", "--trials", "4", "--advisor", "none", "--seed", "7",
+            "--policy", policy, "--workers", "2", "--json", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(out.read_text())
+    (batch,) = report["batches"]
+    assert batch["trials"] == 4 and batch["settings"]["scenario"] == "S010"
+    assert sum(batch["outcomes"].values()) == 4
+    assert 0.0 <= batch["ci95"][0] <= batch["success_rate"] <= batch["ci95"][1] <= 1.0
+    assert "S010 none" in capsys.readouterr().out
+    again = tmp_path / "again.json"
+    assert main([*argv[:-3], "--workers", "1", "--json", str(again), "--no-progress"]) == 0
+    assert json.loads(again.read_text())["batches"][0]["outcomes"] == batch["outcomes"]
+
+
+def test_eval_cli_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "--scenario", "no-such-scene", "--advisor", "none", "--trials", "1",
+                 "--workers", "1", "--no-progress"]) == 2  # fmt: skip
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("codriver-car eval: error:")
+
+
+def test_demo_drives_with_the_advisor_and_writes_its_pictures(
+    random_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["demo", "--policy", str(random_policy), "--out", str(tmp_path),
+                 "--max-seconds", "3"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert code in (0, 1)  # an untrained policy may not reach the goal
+    assert "dashboard: http://127.0.0.1:" in out
+    advised = next(line for line in out.splitlines() if line.startswith("advised"))
+    assert not advised.startswith("advised 0%")
+    assert (tmp_path / "zigzag-camera.gif").stat().st_size > 10_000
+    assert (tmp_path / "zigzag-path.png").stat().st_size > 10_000
+
+
+def test_the_fixed_advisor_drives_one_row_of_the_policy(random_policy: Path) -> None:
+    settings = TrialSettings(
+        scenario="S010", advisor="fixed", fixed_command="LEFT", policy=str(random_policy)
+    )
+    with Driver(settings, vehicle="fixed") as driver:
+        result = driver.run(0)
+    assert result.advised_ticks >= result.ticks - 2  # answered from the second tick on
+    # A frame every 0.1 s, answered at once; a frame is one tick old when it is sent.
+    assert max(result.instruction_ages_s) <= 0.1 + 1 / 30 + 1e-6
+
+
+def test_a_speed_cap_limits_every_applied_throttle(random_policy: Path) -> None:
+    def throttles(cap: float) -> list[float]:
+        settings = TrialSettings(scenario="S010", max_throttle=cap, policy=str(random_policy))
+        applied: list[float] = []
+        with Driver(settings, vehicle="capped") as driver:
+            driver.run(0, on_tick=lambda report: applied.append(report.decision.throttle))
+        return applied
+
+    assert max(throttles(1.0)) > 0.25  # the policy asks for more than the cap
+    assert 0 < max(throttles(0.25)) <= 0.25

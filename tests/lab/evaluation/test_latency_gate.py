@@ -1,0 +1,89 @@
+"""The latency model: never early, waits for late answers, flips at the given rate."""
+
+from __future__ import annotations
+
+import threading
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from phone_side.lab.evaluation.latency import LatencyGate
+from shared import Command, Instruction
+
+MS = 1_000_000
+
+
+def _answer(seq: int, t_ns: int, command: Command | None = Command.LEFT) -> Instruction:
+    return Instruction(
+        vehicle="car", frame_seq=seq, t_capture_ns=t_ns, command=command, backend="t",
+        model="m", server="s", t_server_recv_ns=0, t_server_done_ns=0,
+    )  # fmt: skip
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    latency_ms=st.integers(0, 3000),
+    frames=st.lists(st.integers(0, 5000), min_size=1, max_size=20, unique=True),
+    steps_ms=st.lists(st.integers(1, 400), min_size=1, max_size=40),
+)
+def test_an_answer_is_never_released_before_capture_plus_latency(
+    latency_ms: int, frames: list[int], steps_ms: list[int]
+) -> None:
+    gate = LatencyGate(latency_ms / 1000, wait_timeout_s=0.01)
+    for seq, t_ms in enumerate(sorted(frames)):
+        gate.sent(seq, t_ms * MS)
+        gate.arrived(_answer(seq, t_ms * MS))
+    now_ns = 0
+    released: set[int] = set()
+    for step in steps_ms:
+        now_ns += step * MS
+        for answer in gate.release(now_ns):
+            assert answer.t_capture_ns + latency_ms * MS <= now_ns
+            released.add(answer.frame_seq)
+    due = {seq for seq, t_ms in enumerate(sorted(frames)) if (t_ms + latency_ms) * MS <= now_ns}
+    assert released == due
+    assert gate.lost == 0
+
+
+def test_the_simulation_waits_for_an_answer_that_is_late_in_wall_time() -> None:
+    gate = LatencyGate(0.5, wait_timeout_s=5)
+    gate.sent(1, 0)
+    assert gate.release(400 * MS) == []  # not due yet: no waiting
+    late = threading.Timer(0.2, gate.arrived, args=(_answer(1, 0, Command.RIGHT),))
+    late.start()
+    released = gate.release(500 * MS)  # due now: blocks until the timer delivers
+    late.join()
+    assert [a.command for a in released] == [Command.RIGHT]
+
+
+def test_a_frame_never_answered_counts_as_lost() -> None:
+    gate = LatencyGate(0.0, wait_timeout_s=0.05)
+    gate.sent(1, 0)
+    assert gate.release(1) == []
+    assert gate.lost == 1 and gate.pending == 0
+
+
+def test_answers_to_frames_not_sent_are_ignored() -> None:
+    gate = LatencyGate(0.0, wait_timeout_s=0.01)
+    gate.arrived(_answer(9, 0))
+    assert gate.release(10**12) == [] and gate.pending == 0
+
+
+def test_error_rate_flips_to_another_command_at_about_that_rate() -> None:
+    gate = LatencyGate(0.0, error_rate=0.3, seed=4)
+    n = 2000
+    for seq in range(n):
+        gate.sent(seq, seq)
+        gate.arrived(_answer(seq, seq, Command.MIDDLE))
+    released = gate.release(10**12)
+    flipped = [a for a in released if a.command is not Command.MIDDLE]
+    assert len(released) == n and gate.flipped == len(flipped)
+    assert 0.25 < len(flipped) / n < 0.35
+    assert {a.command for a in flipped} == {Command.LEFT, Command.RIGHT}
+
+
+def test_nil_answers_are_never_flipped() -> None:
+    gate = LatencyGate(0.0, error_rate=1.0)
+    gate.sent(1, 0)
+    gate.arrived(_answer(1, 0, None))
+    assert [a.command for a in gate.release(1)] == [None]

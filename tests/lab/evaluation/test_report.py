@@ -1,0 +1,44 @@
+"""The suite outputs: the table and the plot each kind of suite gets."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from phone_side.lab.evaluation.report import _series, write_suite_outputs
+from phone_side.lab.evaluation.stats import TrialResult, summarize
+from phone_side.lab.evaluation.suite import Batch
+from phone_side.lab.evaluation.trial import TrialSettings
+
+ZIGZAG = TrialSettings("zigzag", advisor="server", latency_s=2.0)
+WIN = TrialResult(0, "success", "", 20.0, 600, 500, (2.1,))
+LOSS = TrialResult(1, "collision", "bin#4", 9.0, 270, 100, (2.5,))
+
+
+def _write(out: Path, batches: list[Batch]) -> set[str]:
+    summaries = [summarize([WIN, LOSS][: 1 + i % 2]) for i in range(len(batches))]
+    write_suite_outputs(out, batches, summaries, {"batches": []})
+    return {path.name for path in out.iterdir()}
+
+
+def test_settings_at_one_latency_get_a_bar_per_setting(tmp_path: Path) -> None:
+    batches = [
+        Batch(f"zigzag oracle latency 2s {label}", replace(ZIGZAG, inflight=n), (0, 1), "oracle")
+        for n, label in ((1, "naive"), (8, "inflight 8"), (20, "inflight 20"))
+    ]
+    assert _write(tmp_path, batches) == {"results.json", "results.md", "settings.png"}
+    table = (tmp_path / "results.md").read_text()
+    assert "| zigzag oracle latency 2s inflight 8 | 1/2 (50%) |" in table
+
+
+def test_a_latency_sweep_gets_success_against_latency(tmp_path: Path) -> None:
+    batches = [
+        Batch(f"zigzag {b} latency {s:g}s", replace(ZIGZAG, latency_s=s), (0,), b)
+        for b in ("oracle", "vision")
+        for s in (0.0, 2.0)
+    ]
+    assert "latency.png" in _write(tmp_path, batches)
+    # One line per advisor and setting, whatever its latency.
+    names = {_series(b) for b in batches}
+    tuned = Batch("zigzag oracle tuned latency 4s", replace(ZIGZAG, latency_s=4.0), (0,), "oracle")
+    assert names | {_series(tuned)} == {"oracle", "vision", "oracle tuned"}

@@ -1,0 +1,54 @@
+"""The suites: the paper's matrix and the tuning variants, built from the CLI's arguments."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from phone_side.cli import build_parser
+from phone_side.lab.evaluation.suite import paper_suite, tuned, tuning_suite
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    return build_parser().parse_args(["eval", *argv])
+
+
+def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
+    batches = paper_suite(_args("--suite", "paper"))
+    assert len(batches) == 7 * 3 + 2 * 6 + 4 + 3
+    assert all(len(b.seeds) == 30 for b in batches)
+    zigzag = {b.name: b for b in batches if b.settings.scenario == "zigzag"}
+    assert zigzag["zigzag none"].settings.advisor == "none"
+    late = zigzag["zigzag oracle latency 8s"].settings
+    assert (late.latency_s, late.max_age_s, late.advisor) == (8.0, 9.0, "server")
+    # Each started advisor answers under its own prefix, so two backends never both answer.
+    assert late.key_prefix == "eval/oracle"
+    assert zigzag["zigzag vision"].settings.key_prefix == "eval/vision"
+    # The tuned sweep: the whole latency covered by frames in flight, at most 20 of them.
+    for latency_s, hz, inflight, scale in ((1.0, 10.0, 10, 0.5), (2.0, 10.0, 20, 0.5),
+                                           (8.0, 2.5, 20, 0.125)):  # fmt: skip
+        setting = zigzag[f"zigzag oracle tuned latency {latency_s:g}s"].settings
+        assert (setting.advise_hz, setting.inflight) == (hz, inflight)
+        assert setting.fallback_throttle_scale == scale
+        assert setting.max_age_s == latency_s + 1.0
+    assert zigzag["zigzag oracle errors 0.3"].settings.error_rate == 0.3
+    with pytest.raises(ValueError, match="latency > 0"):
+        tuned(late, 0.0)
+
+
+def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting() -> None:
+    batches = {
+        b.name.rsplit("2s ", 1)[1]: b.settings for b in tuning_suite(_args("--suite", "tuning"))
+    }
+    naive = batches["naive"]
+    assert (naive.latency_s, naive.inflight, naive.fallback_throttle_scale) == (2.0, 1, 1.0)
+    assert (
+        batches["inflight 4"].inflight == 4 and batches["inflight 4"].max_age_s == naive.max_age_s
+    )
+    assert batches["slow-down 0.5"].fallback_throttle_scale == 0.5
+    # A full pipeline keeps one frame per period in flight over the whole latency.
+    assert batches["inflight 20"].inflight == 20
+    assert batches["speed cap 0.5"].max_throttle == 0.5
+    assert batches["inflight 20 + speed cap 0.75"].max_throttle == 0.75
+    assert all(s.scenario == "zigzag" and s.advisor == "server" for s in batches.values())

@@ -1,0 +1,65 @@
+"""The oracle's geometry: groups, gaps and the side with the larger free space."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from phone_side.lab.sim.motion import pose_at
+from phone_side.lab.sim.oracle import command_at, obstacle_groups
+from phone_side.lab.sim.scenario import load_scenario
+from shared import Command
+
+
+@pytest.mark.parametrize(
+    ("name", "sides"),
+    [
+        ("S010", [Command.RIGHT]),
+        ("S110", [Command.RIGHT]),
+        ("S011", [Command.LEFT]),
+        ("empty", []),
+        ("zigzag", [Command.RIGHT, Command.LEFT]),
+        ("moving-car", [Command.RIGHT]),
+        ("moving-ped", [Command.LEFT]),
+        ("moving-car-ped", [Command.RIGHT, Command.LEFT]),
+    ],
+)
+def test_each_blocking_group_gets_the_wider_side(name: str, sides: list[Command]) -> None:
+    groups = obstacle_groups(load_scenario(name))
+    assert [g.side for g in groups if g.blocking] == sides
+
+
+def test_s010_is_a_tie_and_ties_go_right() -> None:
+    (group,) = obstacle_groups(load_scenario("S010"))
+    assert group.left is not None and group.right is not None
+    assert math.isclose(group.left.width_m, group.right.width_m)
+    assert group.side is Command.RIGHT
+
+
+def test_zigzag_distractors_do_not_count() -> None:
+    groups = obstacle_groups(load_scenario("zigzag"))
+    distractors = [g for g in groups if not g.blocking]
+    assert distractors and all(g.side is Command.MIDDLE for g in distractors)
+
+
+def test_command_along_zigzag() -> None:
+    groups = obstacle_groups(load_scenario("zigzag"))
+    # nothing within the look-ahead at first, then the first group, then the second, then none
+    assert command_at(groups, -1.0) is Command.MIDDLE
+    assert command_at(groups, 1.0) is Command.RIGHT
+    assert command_at(groups, 3.8) is Command.RIGHT
+    assert command_at(groups, 5.0) is Command.LEFT
+    assert command_at(groups, 9.5) is Command.MIDDLE
+
+
+def test_motion_scripts() -> None:
+    ped = next(o for o in load_scenario("moving-ped").obstacles if o.motion)
+    x0, y0, _ = pose_at(ped, 0.0)
+    assert (x0, y0) == (ped.x_m, ped.y_m)
+    (wx, wy) = ped.motion.waypoints[-1]  # type: ignore[union-attr]
+    leg_s = math.dist((ped.x_m, ped.y_m), (wx, wy)) / ped.motion.speed_mps  # type: ignore[union-attr]
+    x1, y1, _ = pose_at(ped, leg_s)
+    assert math.isclose(x1, wx) and math.isclose(y1, wy)
+    x2, y2, _ = pose_at(ped, 2 * leg_s)  # pingpong: back at the start
+    assert math.isclose(x2, ped.x_m) and math.isclose(y2, ped.y_m, abs_tol=1e-9)

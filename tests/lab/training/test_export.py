@@ -1,0 +1,38 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
+from phone_side.car.policy.model import PolicyNet
+from phone_side.cli import main
+from phone_side.lab.training.export import export_policy
+from tests.policy_fixtures import TINY
+
+
+@pytest.fixture
+def model_path(tmp_path: Path, tiny_net: PolicyNet) -> Path:
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, Checkpoint(TINY, "sim", tiny_net.state_dict()))
+    return path
+
+
+def test_torchscript_parity(model_path: Path) -> None:
+    path, diff = export_policy(model_path, "torchscript")
+    assert path.suffix == ".ts" and path.is_file() and diff <= 1e-4
+    sidecar = json.loads(path.with_name(path.name + ".json").read_text())
+    assert sidecar["camera_profile"] == "sim" and sidecar["input"]["dtype"] == "uint8"
+
+
+def test_onnx_parity(model_path: Path) -> None:
+    pytest.importorskip("onnxruntime")
+    path, diff = export_policy(model_path, "onnx")
+    assert path.suffix == ".onnx" and path.is_file() and diff <= 1e-4
+
+
+def test_cli_prints_parity(model_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = model_path.with_name("cli.ts")
+    assert main(["export", str(model_path), "--format", "torchscript", "--out", str(out)]) == 0
+    assert "parity max abs diff" in capsys.readouterr().out and out.is_file()

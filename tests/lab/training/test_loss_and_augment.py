@@ -1,0 +1,84 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from phone_side.lab.training.augment import AugmentConfig, augment, flip_sample, jitter_colour
+from phone_side.lab.training.loss import policy_loss
+from shared import Command
+
+
+def test_loss_matches_hand_computation() -> None:
+    # two samples; V rows LEFT, MIDDLE, RIGHT; columns steering, throttle
+    V = torch.tensor(
+        [
+            [[-0.5, 0.4], [0.0, 0.9], [0.5, 0.1]],
+            [[0.2, 0.3], [0.1, 0.6], [0.7, 0.8]],
+        ]
+    )
+    logits = torch.tensor([[1.0, 0.0, -1.0], [0.0, 0.0, 2.0]])
+    label = torch.tensor([0, 2])  # LEFT, RIGHT
+    y_s, y_t = torch.tensor([-0.3, 0.9]), torch.tensor([0.5, 0.6])
+    k = 0.7
+
+    def log_p(row: list[float], c: int) -> float:
+        return row[c] - math.log(sum(math.exp(v) for v in row))
+
+    l0 = (-0.5 + 0.3) ** 2 + (0.4 - 0.5) ** 2 - k * log_p([1.0, 0.0, -1.0], 0)
+    l1 = (0.7 - 0.9) ** 2 + (0.8 - 0.6) ** 2 - k * log_p([0.0, 0.0, 2.0], 2)
+    loss, parts = policy_loss(V, logits, label, y_s, y_t, k)
+    assert math.isclose(float(loss), (l0 + l1) / 2, rel_tol=1e-6)
+    assert math.isclose(float(parts["steer_mse"]), ((-0.2) ** 2 + (-0.2) ** 2) / 2, rel_tol=1e-5)
+
+
+def test_loss_trains_only_the_labelled_row() -> None:
+    V = torch.zeros(1, 3, 2, requires_grad=True)
+    loss, _ = policy_loss(
+        V, torch.zeros(1, 3), torch.tensor([1]), torch.tensor([0.5]), torch.tensor([0.5]), 1.0
+    )
+    loss.backward()
+    assert V.grad is not None
+    assert V.grad[0, 1].abs().sum() > 0 and V.grad[0, [0, 2]].abs().sum() == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    label=st.sampled_from(list(Command)),
+    steering=st.floats(-1, 1),
+    seed=st.integers(0, 2**16),
+)
+def test_flip_keeps_labels_consistent(label: Command, steering: float, seed: int) -> None:
+    image = np.random.default_rng(seed).integers(0, 256, (8, 16, 3), np.uint8)
+    flipped, label_f, steering_f = flip_sample(image, label, steering)
+    assert np.array_equal(flipped, image[:, ::-1])
+    assert label_f == label.mirrored() and steering_f == -steering
+    assert {label, label_f} in ({Command.LEFT, Command.RIGHT}, {Command.MIDDLE})
+    back = flip_sample(flipped, label_f, steering_f)
+    assert np.array_equal(back[0], image) and back[1] == label and back[2] == steering
+
+
+def test_augment_flip_always_and_never() -> None:
+    image = np.zeros((8, 16, 3), np.uint8)
+    image[:, :4] = 255  # bright on the left
+    rng = np.random.default_rng(0)
+    no_jitter = {"brightness": 0.0, "contrast": 0.0, "color": 0.0}
+    out, label, steering = augment(
+        image, Command.LEFT, -0.4, AugmentConfig(flip_prob=1.0, **no_jitter), rng
+    )
+    assert (label, steering) == (Command.RIGHT, 0.4) and out[:, -4:].min() == 255
+    out, label, steering = augment(
+        image, Command.LEFT, -0.4, AugmentConfig(flip_prob=0.0, **no_jitter), rng
+    )
+    assert (label, steering) == (Command.LEFT, -0.4) and np.array_equal(out, image)
+
+
+def test_jitter_stays_uint8_and_changes_brightness() -> None:
+    image = np.full((8, 8, 3), 128, np.uint8)
+    rng = np.random.default_rng(1)
+    outs = [jitter_colour(image, AugmentConfig(), rng) for _ in range(20)]
+    assert all(o.dtype == np.uint8 and o.shape == image.shape for o in outs)
+    assert len({int(o.mean()) for o in outs}) > 5

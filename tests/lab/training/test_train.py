@@ -1,0 +1,79 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import phone_side.lab.training.train as train_mod
+from phone_side.car.dataset import load_dataset, read_image_rgb
+from phone_side.car.policy.checkpoint import load_checkpoint
+from phone_side.car.policy.inference import DrivingPolicy
+from phone_side.cli import main
+from phone_side.lab.training.train import TrainConfig, split_routes, state_path, train
+from shared import Command
+from tests.policy_fixtures import write_synthetic_dataset
+
+
+def _cfg(data: Path, out: Path, **kw: object) -> TrainConfig:
+    return TrainConfig(data=str(data), out=str(out), epochs=2, batch_size=8, threads=1, **kw)  # type: ignore[arg-type]
+
+
+def test_split_is_by_route_and_per_label(tmp_path: Path) -> None:
+    routes = load_dataset(write_synthetic_dataset(tmp_path, routes=9, frames=1)).routes
+    train_r, val_r = split_routes(routes, 0.34, seed=0)
+    assert {r.label for r in val_r} == set(Command)
+    assert not {r.id for r in train_r} & {r.id for r in val_r}
+    assert len(train_r) + len(val_r) == 9
+    assert split_routes(routes, 0.34, seed=0) == (train_r, val_r)
+
+
+def test_train_writes_a_usable_checkpoint(dataset_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "m.pt"
+    metrics = train(_cfg(dataset_dir, out))
+    assert metrics["epoch"] == 2 and 0 <= metrics["class_acc"] <= 1
+    for c in Command:
+        assert f"steer_mse_{c.value}" in metrics and f"throttle_mse_{c.value}" in metrics
+    assert not state_path(out).exists()  # the resumable state is removed when training ends
+    ckpt = load_checkpoint(out)
+    assert ckpt.camera_profile == "sim" and ckpt.train["k"] == 0.5
+    assert len(ckpt.train["val_routes"]) == 3 and ckpt.metrics["epoch"] == 2
+    frame = read_image_rgb(load_dataset(dataset_dir).routes[0].frames[0].image_path)
+    assert -1 <= DrivingPolicy.load(out, threads=1).act(frame).steering <= 1
+
+
+def test_resume_after_interruption(
+    dataset_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "m.pt"
+    real_evaluate = train_mod.evaluate
+    calls = {"n": 0}
+
+    def evaluate_then_crash(*args: object, **kwargs: object) -> dict[str, float]:
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real_evaluate(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(train_mod, "evaluate", evaluate_then_crash)
+    with pytest.raises(KeyboardInterrupt):
+        train(_cfg(dataset_dir, out))
+    assert state_path(out).exists() and load_checkpoint(out).metrics["epoch"] == 1
+    monkeypatch.setattr(train_mod, "evaluate", real_evaluate)
+    metrics = train(_cfg(dataset_dir, out, seed=99), resume=True)
+    assert metrics["epoch"] == 2
+    assert load_checkpoint(out).train["seed"] == 0  # the stored config wins over the new one
+
+
+def test_cli(dataset_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cli.pt"
+    argv = ["train", "--data", str(dataset_dir), "--out", str(out), "--epochs", "1"]
+    argv += ["--batch-size", "8", "--threads", "1", "--k", "2"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["epoch"] == 1
+    assert load_checkpoint(out).train["k"] == 2.0
+
+
+def test_cli_reports_dataset_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "m.pt")]) == 2
+    assert "not found" in capsys.readouterr().out
