@@ -10,6 +10,7 @@ configuration.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import os
 import signal
@@ -17,13 +18,22 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from advisor_server.config import BACKENDS, CONSTRAINTS, TOKEN_FIELDS, ServerConfig, load_file
+from advisor_server.config import TOKEN_ENV, OpenAIOptions, ServerConfig, load_file
 from advisor_server.service import AdvisorServer
-from shared import CodriverError, ConfigError, add_session_args, session_config_from_args
+from shared import (
+    CodriverError,
+    ConfigError,
+    add_session_args,
+    add_setting_args,
+    given_settings,
+    session_config_from_args,
+    settings_from_mapping,
+)
 
 log = logging.getLogger("advisor_server")
-TOKEN_ENV = "CODRIVER_TOKEN"
+PATH_KEYS = ("zenoh_config", "tls_root_ca", "tls_cert", "tls_key")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,41 +41,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="codriver-server", description="The codriver advisor: frames in, instructions out."
     )
     parser.add_argument("--config", type=Path, metavar="FILE", help="JSON or TOML settings")
-    add = parser.add_argument_group("advisor").add_argument
-    add("--backend", choices=BACKENDS, help="vision (default), openai, transformers, oracle")
-    add("--http", metavar="HOST:PORT", help="HTTP API and dashboard (127.0.0.1:8000), or off")
-    add("--server-id", metavar="ID", help="this server's id (advisor-1)")
-    add("--prefix", metavar="PREFIX", help="key expression prefix (codriver)")
-    add("--max-inflight", type=int, metavar="K", help="requests per vehicle at once (1)")
-    add("--max-concurrency", type=int, metavar="N", help="requests at once, all vehicles (8)")
-    add("--timeout", dest="timeout_s", type=float, metavar="S", help="per-frame budget (30)")
-    add("--prompt", metavar="naive|cot|FILE", help="prompt, or a template file (cot)")
-    add("--context", metavar="TEXT", help="the $context sentence of the prompt")
-    add("--token", metavar="T", help=f"bearer token for /v1/* and / (or env {TOKEN_ENV})")
-    add("--max-vehicles", type=int, metavar="N", help="vehicles tracked at once (1024)")
-    add("--vehicle-idle", dest="vehicle_idle_s", type=float, metavar="S",
-        help="forget a vehicle silent this long (300)")  # fmt: skip
-    add("--model-dir", metavar="DIR", help="transformers: the model directory")
-    add("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
-    model = parser.add_argument_group("openai backend").add_argument
-    model("--base-url", metavar="URL", help="http://127.0.0.1:8001/v1")
-    model("--model", metavar="NAME", help="model name the server knows")
-    model("--api-key-env", metavar="VAR", help="environment variable with the key")
-    model("--token-field", choices=TOKEN_FIELDS, help="max_tokens (default) or ...")
-    model("--max-tokens", type=int, metavar="N", help="answer length limit (512)")
-    model("--temperature", type=float, metavar="T", help="omitted unless given")
-    model("--constrain", choices=CONSTRAINTS, help="json_schema, choice (vLLM) or none")
+    parser.add_argument(
+        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR")
+    )
+    add_setting_args(parser.add_argument_group("advisor"), ServerConfig)
+    add_setting_args(parser.add_argument_group("openai backend"), OpenAIOptions)
     add_session_args(parser, mode="peer")
     return parser
-
-
-SERVER_KEYS = (
-    "backend", "http", "server_id", "prefix", "max_inflight", "max_concurrency", "timeout_s",
-    "prompt", "context", "token", "max_vehicles", "vehicle_idle_s", "model_dir", "base_url",
-    "model", "api_key_env", "token_field", "max_tokens", "temperature", "constrain",
-)  # fmt: skip
-FILE_ALIASES = {"timeout": "timeout_s", "vehicle_idle": "vehicle_idle_s"}
-PATH_KEYS = ("zenoh_config", "tls_root_ca", "tls_cert", "tls_key")
 
 
 def config_from_args(argv: Sequence[str] | None = None) -> tuple[ServerConfig, str]:
@@ -76,20 +58,32 @@ def config_from_args(argv: Sequence[str] | None = None) -> tuple[ServerConfig, s
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    from_file: dict[str, Any] = {}
     if args.config is not None:
-        from_file = {FILE_ALIASES.get(k, k): v for k, v in load_file(args.config).items()}
-        settable = set(vars(args)) - {"config", "log_level"}
-        unknown = set(from_file) - settable
-        if unknown:
-            raise ConfigError(f"{args.config}: unknown settings {', '.join(sorted(unknown))}")
-        for key, value in from_file.items():
+        from_file = load_file(args.config)
+        session_keys = set(vars(parser.parse_args([]))) - {"config", "log_level"}
+        for key in session_keys & set(from_file):
+            value = from_file.pop(key)
             if getattr(args, key) == parser.get_default(key):
                 setattr(args, key, Path(value) if key in PATH_KEYS else value)
-    server = {key: getattr(args, key) for key in SERVER_KEYS if getattr(args, key) is not None}
-    if "token" not in server and os.environ.get(TOKEN_ENV):
-        server["token"] = os.environ[TOKEN_ENV]
-    config = ServerConfig.from_mapping(server, session_config_from_args(args))
+    flags = {**given_settings(ServerConfig, args), **given_settings(OpenAIOptions, args)}
+    try:
+        config = ServerConfig.from_mapping(
+            _with_flags(from_file, flags), session_config_from_args(args)
+        )
+    except ConfigError as err:
+        raise ConfigError(f"{args.config}: {err}" if args.config else str(err)) from None
+    if config.token is None and os.environ.get(TOKEN_ENV):
+        config = dataclasses.replace(config, token=os.environ[TOKEN_ENV])
     return config, args.log_level
+
+
+def _with_flags(from_file: dict[str, Any], flags: dict[str, Any]) -> dict[str, Any]:
+    """The file's values, then the flags given over them (a flag beats the file however the
+    file spells the setting)."""
+    server, rest = settings_from_mapping(ServerConfig, from_file)
+    openai, unknown = settings_from_mapping(OpenAIOptions, rest)
+    return {**server, **openai, **unknown, **flags}
 
 
 def ready_line(server: AdvisorServer) -> str:

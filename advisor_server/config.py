@@ -1,7 +1,7 @@
-"""The server's settings as typed dataclasses, validated once at start-up.
+"""The server's settings, declared once as typed dataclass fields and validated at start-up.
 
-The CLI flags and a `--config FILE` (JSON or TOML, keys spelled like the flags with `_`) set the
-same fields; `ServerConfig.from_mapping` is the one place that turns loose values into them.
+The CLI's flags, a `--config FILE` (JSON or TOML, keys spelled like the fields or the flags with
+`_`) and the settings table in docs/advisor.md are all built from these declarations.
 """
 
 from __future__ import annotations
@@ -9,36 +9,62 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
+import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from shared import DEFAULT_PREFIX, ConfigError, Keys, SessionConfig, is_valid_id
+from shared import (
+    DEFAULT_PREFIX,
+    ConfigError,
+    Keys,
+    SessionConfig,
+    is_valid_id,
+    setting,
+    settings_from_mapping,
+)
 
-BACKENDS = ("vision", "openai", "transformers", "oracle")
+BackendName = Literal["vision", "openai", "transformers", "oracle"]
+BACKENDS: tuple[BackendName, ...] = typing.get_args(BackendName)
 TokenField = Literal["max_tokens", "max_completion_tokens", "none"]
-TOKEN_FIELDS: tuple[TokenField, ...] = ("max_tokens", "max_completion_tokens", "none")
+TOKEN_FIELDS: tuple[TokenField, ...] = typing.get_args(TokenField)
 Constrain = Literal["none", "json_schema", "choice"]
-CONSTRAINTS: tuple[Constrain, ...] = ("none", "json_schema", "choice")
+CONSTRAINTS: tuple[Constrain, ...] = typing.get_args(Constrain)
+TOKEN_ENV = "CODRIVER_TOKEN"
+
+
+def parse_http(value: str | None) -> tuple[str, int] | None:
+    """`HOST:PORT` to a pair; `off` (or none) disables HTTP. Port 0 picks a free one."""
+    if value is None or value.strip().lower() in ("off", "none", ""):
+        return None
+    host, sep, port = value.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ConfigError(f"--http {value!r} must be HOST:PORT or off")
+    return host.strip("[]"), int(port)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class OpenAIOptions:
-    """How to talk to an OpenAI-compatible chat-completions server.
+    """How to talk to an OpenAI-compatible chat-completions server."""
 
-    `token_field`: Ollama and LM Studio know only `max_tokens`; OpenAI reasoning models want
-    `max_completion_tokens`. `temperature` None omits the field (reasoning models reject any
-    non-default value). `constrain`: `json_schema` sends response_format with a {reasoning,
-    direction} schema; `choice` sends vLLM's `structured_outputs` choice in extra_body.
-    """
-
-    base_url: str = "http://127.0.0.1:8001/v1"
-    model: str = "llava-hf/llava-1.5-7b-hf"
-    api_key_env: str = "OPENAI_API_KEY"
-    token_field: TokenField = "max_tokens"
-    max_tokens: int = 512
-    temperature: float | None = None
-    constrain: Constrain = "none"
+    base_url: str = setting("http://127.0.0.1:8001/v1", "the server's API root", metavar="URL")
+    model: str = setting("llava-hf/llava-1.5-7b-hf", "model name the server knows", metavar="NAME")
+    api_key_env: str = setting("OPENAI_API_KEY", "environment variable with the key", metavar="VAR")
+    # Ollama and LM Studio know only max_tokens; OpenAI reasoning models want
+    # max_completion_tokens.
+    token_field: TokenField = setting(
+        "max_tokens", "the answer-length field: max_tokens, max_completion_tokens (OpenAI "
+        "reasoning models) or none",
+    )  # fmt: skip
+    max_tokens: int = setting(
+        512, "answer length limit (transformers: max new tokens)", metavar="N"
+    )
+    # Reasoning models reject any non-default temperature, so none is sent unless given.
+    temperature: float | None = setting(None, "sampling temperature", metavar="T", none="omitted")
+    constrain: Constrain = setting(
+        "none", "json_schema (response_format with {reasoning, direction}), choice (vLLM's "
+        "structured_outputs) or none",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         if not self.base_url.startswith(("http://", "https://")):
@@ -59,20 +85,35 @@ class OpenAIOptions:
 class ServerConfig:
     """Everything the advisor server needs; `http` None disables the HTTP app."""
 
-    backend: str = "vision"
+    backend: BackendName = setting(
+        "vision", "vision (the weight-free baseline), openai, transformers or oracle"
+    )
     session: SessionConfig = dataclasses.field(default_factory=SessionConfig)
-    http: tuple[str, int] | None = ("127.0.0.1", 8000)
-    server_id: str = "advisor-1"
-    prefix: str = DEFAULT_PREFIX
-    max_inflight: int = 1  # per vehicle
-    max_concurrency: int = 8  # all vehicles together
-    timeout_s: float = 30.0
-    prompt: str = "cot"  # naive | cot | a template file path
-    context: str = "A toy car drives through a hallway that might have obstacles."
-    token: str | None = None
-    max_vehicles: int = 1024
-    vehicle_idle_s: float = 300.0  # forget a vehicle silent for this long
-    model_dir: Path | None = None  # transformers backend
+    http: tuple[str, int] | None = setting(
+        ("127.0.0.1", 8000), "HTTP API and dashboard; off: none; port 0 picks one",
+        metavar="HOST:PORT", parse=parse_http, shown="127.0.0.1:8000",
+    )  # fmt: skip
+    server_id: str = setting("advisor-1", "this server's id", metavar="ID")
+    prefix: str = setting(DEFAULT_PREFIX, "key expression prefix")
+    max_inflight: int = setting(1, "requests per vehicle at once (K > 1 pipelines)", metavar="K")
+    max_concurrency: int = setting(8, "requests at once over all vehicles", metavar="N")
+    timeout_s: float = setting(30.0, "per-frame budget", unit="s")
+    prompt: str = setting(
+        "cot", "naive, cot, or a template file ($context, $options, $$)", metavar="naive|cot|FILE"
+    )
+    context: str = setting(
+        "A toy car drives through a hallway that might have obstacles.",
+        "the $context sentence of the prompt", metavar="TEXT", shown="the paper's",
+    )  # fmt: skip
+    token: str | None = setting(
+        None, "bearer token for /v1/* and the dashboard", metavar="T",
+        none=f"env {TOKEN_ENV}, else none",
+    )  # fmt: skip
+    max_vehicles: int = setting(1024, "vehicles tracked at once", metavar="N")
+    vehicle_idle_s: float = setting(300.0, "forget a vehicle silent this long", unit="s")
+    model_dir: Path | None = setting(
+        None, "transformers backend: the model directory", metavar="DIR"
+    )
     openai: OpenAIOptions = dataclasses.field(default_factory=OpenAIOptions)
 
     def __post_init__(self) -> None:
@@ -105,36 +146,16 @@ class ServerConfig:
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], session: SessionConfig) -> ServerConfig:
-        """Build from flag-named values (CLI and config file merged); unknown keys are errors."""
-        known_openai = {f.name for f in dataclasses.fields(OpenAIOptions)}
-        direct = {f.name for f in dataclasses.fields(cls)} - {"session", "http", "openai"}
-        server: dict[str, Any] = {}
-        openai: dict[str, Any] = {}
-        for key, value in values.items():
-            if key in known_openai:
-                openai[key] = value
-            elif key == "http":
-                server["http"] = parse_http(value)
-            elif key in ("model_dir",):
-                server[key] = None if value is None else Path(value)
-            elif key in direct:
-                server[key] = value
-            else:
-                raise ConfigError(f"unknown setting {key!r}")
+        """Build from loose values (a config file, flags), keyed by field or flag name, the
+        openai backend's among them; an unknown key is an error."""
+        server, rest = settings_from_mapping(cls, values)
+        openai, unknown = settings_from_mapping(OpenAIOptions, rest)
+        if unknown:
+            raise ConfigError(f"unknown setting {sorted(unknown)[0]!r}")
         try:
             return cls(session=session, openai=OpenAIOptions(**openai), **server)
         except TypeError as err:
             raise ConfigError(f"invalid setting: {err}") from None
-
-
-def parse_http(value: str | None) -> tuple[str, int] | None:
-    """`HOST:PORT` to a pair; `off` (or none) disables HTTP. Port 0 picks a free one."""
-    if value is None or value.strip().lower() in ("off", "none", ""):
-        return None
-    host, sep, port = value.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise ConfigError(f"--http {value!r} must be HOST:PORT or off")
-    return host.strip("[]"), int(port)
 
 
 def load_file(path: Path) -> dict[str, Any]:

@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.report import add_json_flag, emit_json
 from phone_side.car.advisor_link import ZenohLink
 from phone_side.car.cameras import CameraFrame
-from phone_side.car.control_loop import ControlLoop, LoopConfig, TickReport
-from phone_side.car.watchdog import WatchdogConfig
+from phone_side.car.control_loop import ControlLoop, TickReport
+from phone_side.car.settings import DriveSettings
 from shared import Clock, Mode, MonotonicClock, SessionConfig, open_session
 
 
@@ -101,12 +101,8 @@ def main() -> int:
             # Nobody answers here, so allow many frames in flight: frames then flow at the
             # default advise rate and their encoding competes for the CPU as when driving.
             # The deadline watchdog is off: a stopped car skips the policy, and we time it.
-            LoopConfig(
-                vehicle="bench",
-                rate_hz=args.rate,
-                inflight=64,
-                watchdog=WatchdogConfig(max_missed_deadlines=0),
-            ),
+            DriveSettings(rate_hz=args.rate, inflight=64, max_missed_deadlines=0),
+            vehicle="bench",
             camera=SyntheticCamera(clock, hw),
             actuator=NullActuator(),
             policy=policy,

@@ -83,8 +83,8 @@ def drive_cars(
     """N loops on one zenoh peer, ticked round-robin; reports figures through `out`."""
     from phone_side.car.advisor_link import ZenohLink
     from phone_side.car.cameras import CameraFrame
-    from phone_side.car.control_loop import ControlLoop, LoopConfig
-    from phone_side.car.watchdog import WatchdogConfig
+    from phone_side.car.control_loop import ControlLoop
+    from phone_side.car.settings import DriveSettings
     from shared import Instruction, MonotonicClock, ProtocolError, decode_as, open_session
 
     clock = MonotonicClock()
@@ -145,13 +145,8 @@ def drive_cars(
         age_links = [AgeLink(link) for link in links]
         loops = [
             ControlLoop(
-                LoopConfig(
-                    vehicle=name,
-                    rate_hz=rate_hz,
-                    advise_hz=rate_hz,
-                    max_age_s=2.0,
-                    watchdog=WatchdogConfig(max_missed_deadlines=0),
-                ),
+                DriveSettings(rate_hz=rate_hz, advise_hz=rate_hz, max_missed_deadlines=0),
+                vehicle=name,
                 camera=Camera(),
                 actuator=Actuator(),
                 policy=Policy(),

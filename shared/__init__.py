@@ -1,4 +1,5 @@
-"""codriver's wire contract: messages, codec, key expressions, commands, zenoh sessions, clocks.
+"""codriver's wire contract: messages, codec, key expressions, commands, zenoh sessions, clocks,
+and the way both sides declare their settings.
 
 Both sides import only what is listed here; `tests/shared/test_public_api.py` checks that.
 """
@@ -28,6 +29,14 @@ from shared.session import (
     open_session,
     session_config_from_args,
 )
+from shared.settings import (
+    add_setting_args,
+    declared,
+    given_settings,
+    setting,
+    settings_from_mapping,
+    settings_table,
+)
 
 __all__ = [
     "DEFAULT_PREFIX",
@@ -54,10 +63,16 @@ __all__ = [
     "Telemetry",
     "TlsFiles",
     "add_session_args",
+    "add_setting_args",
+    "declared",
     "decode",
     "decode_as",
     "encode",
+    "given_settings",
     "is_valid_id",
     "open_session",
     "session_config_from_args",
+    "setting",
+    "settings_from_mapping",
+    "settings_table",
 ]

@@ -17,7 +17,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -27,7 +27,8 @@ from phone_side.car.advisor_link import FrameJob
 from phone_side.car.cameras import Camera, CameraFrame
 from phone_side.car.instruction_cache import Held, InstructionCache
 from phone_side.car.rate import RateKeeper, RateMeter
-from phone_side.car.watchdog import Watchdog, WatchdogConfig
+from phone_side.car.settings import DriveSettings
+from phone_side.car.watchdog import Watchdog
 from shared import (
     Clock,
     Command,
@@ -82,38 +83,6 @@ class FrameSink(Protocol):
 
 
 @dataclass(frozen=True, slots=True)
-class LoopConfig:
-    vehicle: str
-    rate_hz: float = 30.0
-    telemetry_hz: float = 5.0
-    advise_hz: float = 10.0  # 0: send no frames (no advisor)
-    inflight: int = 1  # unanswered frames at once; one older than max_age_s stops counting
-    max_age_s: float = 2.0
-    fallback_throttle_scale: float = 1.0
-    # Advised by an instruction older than this, throttle scales by this / age: the car goes
-    # no farther on one piece of advice than it would at full speed at this age. None: off.
-    full_speed_age_s: float | None = None
-    max_throttle: float = 1.0
-    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
-
-    def __post_init__(self) -> None:
-        if self.rate_hz <= 0 or self.telemetry_hz <= 0:
-            raise ValueError("rate_hz and telemetry_hz must be > 0")
-        if self.advise_hz < 0:
-            raise ValueError("advise_hz must be >= 0")
-        if self.inflight < 1:
-            raise ValueError("inflight must be >= 1")
-        if self.max_age_s <= 0:
-            raise ValueError("max_age_s must be > 0")
-        if not 0.0 <= self.fallback_throttle_scale <= 1.0:
-            raise ValueError("fallback_throttle_scale must be in [0, 1]")
-        if self.full_speed_age_s is not None and not self.full_speed_age_s > 0:
-            raise ValueError("full_speed_age_s must be > 0")
-        if not 0.0 <= self.max_throttle <= 1.0:
-            raise ValueError("max_throttle must be in [0, 1]")
-
-
-@dataclass(frozen=True, slots=True)
 class Inputs:
     now_ns: int
     frame: CameraFrame | None
@@ -150,7 +119,7 @@ def apply_limits(
     throttle: float,
     *,
     mode: Mode,
-    config: LoopConfig,
+    settings: DriveSettings,
     age_s: float | None = None,
 ) -> tuple[float, float]:
     """Safety limits: clamp both, scale throttle without fresh advice or by the advice's age
@@ -160,8 +129,8 @@ def apply_limits(
     steering = min(1.0, max(-1.0, steering))
     throttle = min(1.0, max(0.0, throttle))
     if mode is Mode.FALLBACK:
-        throttle *= config.fallback_throttle_scale
-    full_speed_age_s = config.full_speed_age_s
+        throttle *= settings.fallback_throttle_scale
+    full_speed_age_s = settings.full_speed_age_s
     if (
         mode is Mode.ADVISED
         and full_speed_age_s is not None
@@ -169,22 +138,28 @@ def apply_limits(
         and age_s > full_speed_age_s
     ):
         throttle *= full_speed_age_s / age_s
-    return steering, min(throttle, config.max_throttle)
+    return steering, min(throttle, settings.max_throttle)
 
 
 class ControlLoop:
+    """`stepped`: the platform's world advances one tick per command (a simulator); it sets
+    the missed-deadline stop's default (DriveSettings.missed_deadlines_limit)."""
+
     def __init__(
         self,
-        config: LoopConfig,
+        settings: DriveSettings,
         *,
+        vehicle: str,
         camera: Camera,
         actuator: Actuator,
         policy: Policy,
         clock: Clock,
         link: Link | None = None,
         recorder: FrameSink | None = None,
+        stepped: bool = False,
     ) -> None:
-        self.config = config
+        self.settings = settings
+        self.vehicle = vehicle
         self.camera = camera
         self.actuator = actuator
         self.policy = policy
@@ -192,12 +167,15 @@ class ControlLoop:
         self.link = link
         self.recorder = recorder
         self._split_policy = policy if isinstance(policy, SplitPolicy) else None
-        self.cache = InstructionCache(config.vehicle, clock, max_age_s=config.max_age_s)
-        self.watchdog = Watchdog(config.watchdog)
-        self.rate = RateMeter(window=round(config.rate_hz))
-        self._tick_ns = round(1e9 / config.rate_hz)
-        self._advise_ns = round(1e9 / config.advise_hz) if config.advise_hz > 0 else 0
-        self._telemetry_ns = round(1e9 / config.telemetry_hz)
+        self.cache = InstructionCache(vehicle, clock, max_age_s=settings.max_age_s)
+        self.watchdog = Watchdog(
+            max_missed_deadlines=settings.missed_deadlines_limit(stepped=stepped),
+            camera_stall_s=settings.camera_stall_s,
+        )
+        self.rate = RateMeter(window=round(settings.rate_hz))
+        self._tick_ns = round(1e9 / settings.rate_hz)
+        self._advise_ns = round(1e9 / settings.advise_hz) if settings.advise_hz > 0 else 0
+        self._telemetry_ns = round(1e9 / settings.telemetry_hz)
         self._next_advise_ns = 0
         self._next_telemetry_ns = 0
         self._seq = 0
@@ -240,7 +218,7 @@ class ControlLoop:
             self.controls_rejected += 1
             log.debug("control dropped: %s", err)
             return
-        if control.vehicle != self.config.vehicle:
+        if control.vehicle != self.vehicle:
             self.controls_rejected += 1
             return
         if control.action is ControlAction.STOP:
@@ -271,7 +249,7 @@ class ControlLoop:
             action.steering,
             action.throttle,
             mode=mode,
-            config=self.config,
+            settings=self.settings,
             age_s=inputs.instruction_age_s,
         )
         decision = Decision(mode, steering, throttle, action.command)
@@ -302,7 +280,7 @@ class ControlLoop:
             self._advise_ns > 0
             and now_ns >= self._next_advise_ns
             and frame.index != self._last_sent_index
-            and self.cache.unanswered() < self.config.inflight
+            and self.cache.unanswered() < self.settings.inflight
         )
 
     def _offer_frame(self, now_ns: int, frame: CameraFrame) -> None:
@@ -320,7 +298,7 @@ class ControlLoop:
 
     def _telemetry(self, inputs: Inputs, decision: Decision) -> Telemetry:
         return Telemetry(
-            vehicle=self.config.vehicle,
+            vehicle=self.vehicle,
             t_ns=inputs.now_ns,
             mode=decision.mode,
             steering=decision.steering,
@@ -364,9 +342,9 @@ class ControlLoop:
         until: Callable[[], bool] | None = None,
         on_tick: Callable[[TickReport], None] | None = None,
     ) -> int:
-        """Tick at `rate_hz` on the wall clock until `stop` is set, `max_ticks` ticks ran, or
-        `until()` holds; missed deadlines go to the watchdog. Returns the ticks run."""
-        keeper = RateKeeper(self.config.rate_hz)
+        """Tick at the settings' rate on the wall clock until `stop` is set, `max_ticks` ticks
+        ran, or `until()` holds; missed deadlines go to the watchdog. Returns the ticks run."""
+        keeper = RateKeeper(self.settings.rate_hz)
         ran = 0
         last_lag_log_s = 0.0
         while not stop.is_set() and (max_ticks is None or ran < max_ticks):

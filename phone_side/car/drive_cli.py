@@ -10,20 +10,24 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
+from dataclasses import replace
 from typing import Any
 
 from phone_side.car.async_logging import queued_logging
-from phone_side.car.control_loop import ControlLoop, LoopConfig, Policy, TickReport
+from phone_side.car.control_loop import ControlLoop, Policy, TickReport
 from phone_side.car.platforms import Platform, PlatformKind, add_platform_args, build_platform
 from phone_side.car.recorder import Recorder
-from phone_side.car.watchdog import WatchdogConfig
+from phone_side.car.settings import DriveSettings
 from shared import (
+    DEFAULT_PREFIX,
     CodriverError,
     Command,
     Keys,
     MonotonicClock,
     add_session_args,
+    add_setting_args,
+    given_settings,
     open_session,
     session_config_from_args,
 )
@@ -43,20 +47,12 @@ def register(
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_platform_args(parser, platforms, default)
-    add_loop_args(parser)
+    add_car_args(parser)
     parser.add_argument(
         "--advisor", choices=("server", "none"), default="server",
         help="send frames to an advisor server, or drive with no advisor at all",
     )  # fmt: skip
     parser.add_argument("--episodes", type=int, default=1, help="sim episodes; 0 = until stopped")
-    parser.add_argument(
-        "--policy", metavar="PATH", help="policy checkpoint; unset: the shipped default"
-    )
-    parser.add_argument(
-        "--threads", type=int, default=1,
-        help="torch threads for the policy (1: the loop shares the cores with the camera, "
-        "the frame encoder and the simulator; more threads spin against them)",
-    )  # fmt: skip
     parser.add_argument("--record", metavar="DIR", help="also record the drive as routes here")
     parser.add_argument(
         "--label", type=Command, choices=list(Command), default=Command.MIDDLE,
@@ -66,62 +62,22 @@ def register(
     parser.set_defaults(func=run)
 
 
-def add_loop_args(parser: argparse.ArgumentParser) -> None:
-    """The control loop's flags, shared by `drive` and `record`."""
-    group = parser.add_argument_group("control loop")
+def add_car_args(parser: argparse.ArgumentParser, exclude: Collection[str] = ()) -> None:
+    """The car's identity on the wire and its DriveSettings, shared by `drive` and `record`."""
+    group = parser.add_argument_group("car")
     group.add_argument("--vehicle", default="car-1", help="vehicle id on the wire")
-    group.add_argument("--prefix", default="codriver", help="zenoh key prefix (codriver)")
-    group.add_argument("--rate", type=float, default=30.0, help="control rate, Hz")
-    group.add_argument("--telemetry-hz", type=float, default=5.0, help="telemetry rate, Hz")
-    group.add_argument("--advise-hz", type=float, default=10.0, help="most frames/s to advisor")
-    group.add_argument("--inflight", type=int, default=1, help="most unanswered frames at once")
-    group.add_argument(
-        "--max-age", type=float, default=2.0, metavar="S", help="instruction max age"
-    )
-    group.add_argument(
-        "--jpeg-quality", type=int, default=80, metavar="Q", help="frame JPEG quality"
-    )
-    group.add_argument(
-        "--fallback-throttle-scale", type=float, default=1.0, metavar="F",
-        help="throttle factor while no fresh instruction is held",
-    )  # fmt: skip
-    group.add_argument("--max-throttle", type=float, default=1.0, metavar="T", help="throttle cap")
-    group.add_argument(
-        "--full-speed-age", type=float, metavar="S",
-        help="advised by an instruction older than S, throttle x S / age (None: off)",
-    )  # fmt: skip
-    group.add_argument(
-        "--camera-stall", type=float, default=0.5, metavar="S",
-        help="stop when the newest frame is older than this",
-    )  # fmt: skip
-    group.add_argument(
-        "--max-missed-deadlines", type=int, metavar="N",
-        help="stop after N late ticks in a row (default 5; 0 = off; off on the simulator)",
-    )  # fmt: skip
+    group.add_argument("--prefix", default=DEFAULT_PREFIX, help="zenoh key prefix")
+    add_setting_args(group, DriveSettings, exclude=exclude)
 
 
-def loop_config_from_args(
-    args: argparse.Namespace, platform: Platform, *, advise: bool
-) -> LoopConfig:
-    missed = args.max_missed_deadlines
-    if missed is None:
-        missed = 0 if platform.stepped else 5
-    return LoopConfig(
-        vehicle=args.vehicle,
-        rate_hz=args.rate,
-        telemetry_hz=args.telemetry_hz,
-        advise_hz=args.advise_hz if advise else 0.0,
-        inflight=args.inflight,
-        max_age_s=args.max_age,
-        fallback_throttle_scale=args.fallback_throttle_scale,
-        max_throttle=args.max_throttle,
-        full_speed_age_s=args.full_speed_age,
-        watchdog=WatchdogConfig(max_missed_deadlines=missed, camera_stall_s=args.camera_stall),
-    )
+def settings_from_args(args: argparse.Namespace, *, advise: bool) -> DriveSettings:
+    """The flags given over the defaults; no frames to an advisor unless `advise`."""
+    settings = DriveSettings(**given_settings(DriveSettings, args))
+    return settings if advise else replace(settings, advise_hz=0.0)
 
 
 @contextlib.contextmanager
-def open_link(args: argparse.Namespace, *, advise: bool) -> Iterator[Any]:
+def open_link(args: argparse.Namespace, *, advise: bool, jpeg_quality: int) -> Iterator[Any]:
     """A ZenohLink when there is an advisor or any zenoh endpoint to talk to; else None."""
     wants_zenoh = advise or args.connect or args.listen or args.zenoh_config
     if not wants_zenoh:
@@ -135,7 +91,7 @@ def open_link(args: argparse.Namespace, *, advise: bool) -> Iterator[Any]:
             session,
             args.vehicle,
             keys=Keys(args.prefix),
-            jpeg_quality=args.jpeg_quality,
+            jpeg_quality=jpeg_quality,
             subscribe_instructions=advise,
         ) as link,
     ):
@@ -185,38 +141,42 @@ class StatusLog:
         )
 
 
-def load_policy(args: argparse.Namespace) -> Policy:
+def load_policy(settings: DriveSettings) -> Policy:
     from phone_side.car.policy.inference import DrivingPolicy
 
-    return DrivingPolicy.load(args.policy, threads=args.threads)  # type: ignore[no-any-return]
+    return DrivingPolicy.load(settings.policy, threads=settings.threads)
 
 
 def run(args: argparse.Namespace) -> int:
     advise = args.advisor == "server"
     clock = MonotonicClock()
     try:
-        policy = load_policy(args)
+        settings = settings_from_args(args, advise=advise)
+    except ValueError as err:  # an out-of-range flag
+        print(f"codriver-car drive: error: {err}")
+        return 2
+    try:
+        policy = load_policy(settings)
         with queued_logging(), contextlib.ExitStack() as stack:
-            platform = build_platform(args, clock)
+            platform = build_platform(args, clock, settings.rate_hz)
             stack.callback(platform.close)
-            try:
-                config = loop_config_from_args(args, platform, advise=advise)
-            except ValueError as err:  # an out-of-range flag
-                print(f"codriver-car drive: error: {err}")
-                return 2
-            link = stack.enter_context(open_link(args, advise=advise))
+            link = stack.enter_context(
+                open_link(args, advise=advise, jpeg_quality=settings.jpeg_quality)
+            )
             recorder = None
             if args.record:
                 recorder = Recorder(args.record, camera_profile=platform.camera_profile)
                 stack.callback(recorder.close)
             loop = ControlLoop(
-                config,
+                settings,
+                vehicle=args.vehicle,
                 camera=platform.camera,
                 actuator=platform.actuator,
                 policy=policy,
                 clock=clock,
                 link=link,
                 recorder=recorder,
+                stepped=platform.stepped,
             )
             drive(loop, platform, args, recorder, stack.enter_context(stop_on_signals()))
     # One clear line for what a user can fix: a camera, a port, a model file, a scenario.

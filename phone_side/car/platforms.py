@@ -69,7 +69,7 @@ class PlatformKind:
 
     name: str
     add_args: Callable[[argparse._ArgumentGroup], None]
-    open: Callable[[argparse.Namespace, Clock], Platform]
+    open: Callable[[argparse.Namespace, Clock, float], Platform]  # args, clock, rate_hz
 
 
 def add_platform_args(
@@ -97,17 +97,18 @@ def add_platform_args(
     parser.set_defaults(platform_kinds={kind.name: kind for kind in kinds})
 
 
-def build_platform(args: argparse.Namespace, clock: Clock) -> Platform:
-    """Open the platform named by `--platform` (heavy imports happen here, not at import)."""
+def build_platform(args: argparse.Namespace, clock: Clock, rate_hz: float) -> Platform:
+    """Open the platform named by `--platform` for a loop at `rate_hz` (heavy imports happen
+    here, not at import)."""
     kind: PlatformKind | None = args.platform_kinds.get(args.platform)
     if kind is not None:
-        return kind.open(args, clock)
+        return kind.open(args, clock, rate_hz)
     camera = OpenCVCamera(args.camera, clock)
     try:
         if args.platform == "openbot":
             actuator: Actuator = OpenBotActuator(open_serial(args.serial), body=args.body)
         else:
-            actuator = DryRunActuator(args.rate)
+            actuator = DryRunActuator(rate_hz)
     except BaseException:
         camera.close()
         raise

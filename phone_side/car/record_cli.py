@@ -14,12 +14,7 @@ from typing import Any
 
 from phone_side.car.async_logging import queued_logging
 from phone_side.car.control_loop import ControlLoop
-from phone_side.car.drive_cli import (
-    add_loop_args,
-    loop_config_from_args,
-    open_link,
-    stop_on_signals,
-)
+from phone_side.car.drive_cli import add_car_args, open_link, settings_from_args, stop_on_signals
 from phone_side.car.platforms import Platform, PlatformKind, add_platform_args, build_platform
 from phone_side.car.recorder import Recorder
 from phone_side.car.teleop import HELP, Teleop, TeleopPolicy, TerminalKeys, read_keys_forever
@@ -42,7 +37,7 @@ def register(
         help="route label until one is picked with 1/2/3",
     )  # fmt: skip
     add_platform_args(parser, platforms, default)
-    add_loop_args(parser)
+    add_car_args(parser, exclude=("policy", "threads"))  # the person drives
     add_session_args(parser, mode="peer")
     parser.set_defaults(func=run)
 
@@ -51,26 +46,30 @@ def run(args: argparse.Namespace) -> int:
     clock = MonotonicClock()
     teleop = Teleop(args.label)
     try:
+        settings = settings_from_args(args, advise=False)
+    except ValueError as err:  # an out-of-range flag
+        print(f"codriver-car record: error: {err}")
+        return 2
+    try:
         with queued_logging(), contextlib.ExitStack() as stack:
             keys = stack.enter_context(TerminalKeys())
-            platform = build_platform(args, clock)
+            platform = build_platform(args, clock, settings.rate_hz)
             stack.callback(platform.close)
-            try:
-                config = loop_config_from_args(args, platform, advise=False)
-            except ValueError as err:
-                print(f"codriver-car record: error: {err}")
-                return 2
-            link = stack.enter_context(open_link(args, advise=False))
+            link = stack.enter_context(
+                open_link(args, advise=False, jpeg_quality=settings.jpeg_quality)
+            )
             recorder = Recorder(args.out, camera_profile=platform.camera_profile, source="car")
             stack.callback(recorder.close)
             loop = ControlLoop(
-                config,
+                settings,
+                vehicle=args.vehicle,
                 camera=platform.camera,
                 actuator=platform.actuator,
                 policy=TeleopPolicy(teleop),
                 clock=clock,
                 link=link,
                 recorder=recorder,
+                stepped=platform.stepped,
             )
             stop = stack.enter_context(stop_on_signals())
 

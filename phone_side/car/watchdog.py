@@ -13,29 +13,23 @@ A resume clears the latched reasons only; a stalled camera still keeps the car s
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
 
 STOP_REASONS = ("stop", "deadline", "camera_stall")
 
 
-@dataclass(frozen=True, slots=True)
-class WatchdogConfig:
-    max_missed_deadlines: int = 5  # 0: off
-    camera_stall_s: float = 0.5
-
-    def __post_init__(self) -> None:
-        if self.max_missed_deadlines < 0:
-            raise ValueError("max_missed_deadlines must be >= 0")
-        if self.camera_stall_s <= 0:
-            raise ValueError("camera_stall_s must be > 0")
-
-
 class Watchdog:
-    def __init__(self, config: WatchdogConfig | None = None) -> None:
-        self.config = config or WatchdogConfig()
-        self._camera_stall_ns = round(self.config.camera_stall_s * 1e9)
+    """`max_missed_deadlines` 0 turns the deadline stop off (the limits are DriveSettings')."""
+
+    def __init__(self, *, max_missed_deadlines: int, camera_stall_s: float) -> None:
+        if max_missed_deadlines < 0:
+            raise ValueError("max_missed_deadlines must be >= 0")
+        if camera_stall_s <= 0:
+            raise ValueError("camera_stall_s must be > 0")
+        self.max_missed_deadlines = max_missed_deadlines
+        self.camera_stall_s = camera_stall_s
+        self._camera_stall_ns = round(camera_stall_s * 1e9)
         self._latched: set[str] = set()
         self._camera_stalled = True  # no frame seen yet
         self._missed_in_row = 0
@@ -56,14 +50,14 @@ class Watchdog:
         stalled = t_capture_ns is None or now_ns - t_capture_ns > self._camera_stall_ns
         if stalled and not self._camera_stalled:
             self.trips["camera_stall"] += 1
-            log.warning("camera stalled: no new frame for %.2f s", self.config.camera_stall_s)
+            log.warning("camera stalled: no new frame for %.2f s", self.camera_stall_s)
         elif not stalled and self._camera_stalled:
             log.info("camera delivering")
         self._camera_stalled = stalled
 
     def note_deadline(self, missed: bool) -> None:
         """Report whether the tick just finished missed its deadline (the paced loop only)."""
-        limit = self.config.max_missed_deadlines
+        limit = self.max_missed_deadlines
         self._missed_in_row = self._missed_in_row + 1 if missed else 0
         if limit and self._missed_in_row >= limit:
             self._latch("deadline", f"{self._missed_in_row} deadlines missed in a row")

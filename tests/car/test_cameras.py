@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from phone_side.car.cameras import CameraError, OpenCVCamera, parse_source
-from phone_side.car.watchdog import Watchdog, WatchdogConfig
+from phone_side.car.watchdog import Watchdog
 from shared import MonotonicClock
 from tests.conftest import wait_until
 
@@ -51,7 +51,7 @@ def test_newest_frame_only_and_stall_detected() -> None:
     capture = FakeCapture()
     clock = MonotonicClock()
     camera = OpenCVCamera("7", clock, open_capture=lambda source: capture)
-    watchdog = Watchdog(WatchdogConfig(camera_stall_s=0.2))
+    watchdog = Watchdog(max_missed_deadlines=5, camera_stall_s=0.2)
     try:
         assert wait_until(lambda: camera.frames_captured > 50)
         first = camera.latest()

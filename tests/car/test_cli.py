@@ -14,7 +14,7 @@ from phone_side.car.dataset import load_dataset
 from phone_side.car.platforms import Platform
 from phone_side.cli import build_parser, main
 from phone_side.lab.sim.platform import SimPlatform
-from shared import Clock, Command, ManualClock
+from shared import Clock, Command
 from tests.car.helpers import FakePolicy, FakeSim
 from tests.car.test_end_to_end import Responder
 from tests.conftest import Loopback
@@ -26,9 +26,9 @@ def fake_car(monkeypatch: pytest.MonkeyPatch) -> list[FakeSim]:
     connecting peer to find the advisor) and the policy for a fake."""
     sims: list[FakeSim] = []
 
-    def build_platform(args: argparse.Namespace, clock: Clock) -> Platform:
+    def build_platform(args: argparse.Namespace, clock: Clock, rate_hz: float) -> Platform:
         if args.platform != "sim":
-            return real_build_platform(args, clock)
+            return real_build_platform(args, clock, rate_hz)
         sim = FakeSim(steps_to_goal=60)
         sims.append(sim)
         adapter = SimPlatform(sim, clock)
@@ -37,7 +37,7 @@ def fake_car(monkeypatch: pytest.MonkeyPatch) -> list[FakeSim]:
     real_build_platform = drive_cli.build_platform
     monkeypatch.setattr(drive_cli, "build_platform", build_platform)
     monkeypatch.setattr(record_cli, "build_platform", build_platform)
-    monkeypatch.setattr(drive_cli, "load_policy", lambda args: FakePolicy())
+    monkeypatch.setattr(drive_cli, "load_policy", lambda settings: FakePolicy())
     return sims
 
 
@@ -83,16 +83,14 @@ def test_interface_flags_parse() -> None:
             "out",
         ]
     )
-    simulated = SimPlatform(FakeSim(steps_to_goal=1), ManualClock()).as_platform()
-    config = drive_cli.loop_config_from_args(args, simulated, advise=True)
-    assert (config.inflight, config.max_age_s, config.max_throttle) == (2, 1.5, 0.6)
-    assert config.fallback_throttle_scale == 0.5 and config.watchdog.max_missed_deadlines == 0
-    assert (args.episodes, args.jpeg_quality, args.serial, args.record) == (
-        3,
-        70,
-        "/dev/ttyACM0",
-        "out",
-    )
+    settings = drive_cli.settings_from_args(args, advise=True)
+    assert (settings.inflight, settings.max_age_s, settings.max_throttle) == (2, 1.5, 0.6)
+    assert (settings.fallback_throttle_scale, settings.jpeg_quality) == (0.5, 70)
+    assert (settings.policy, settings.camera_stall_s) == ("m.pt", 0.5)  # given, and a default
+    assert settings.missed_deadlines_limit(stepped=True) == 0
+    assert settings.missed_deadlines_limit(stepped=False) == 5
+    assert drive_cli.settings_from_args(args, advise=False).advise_hz == 0.0
+    assert (args.episodes, args.serial, args.record) == (3, "/dev/ttyACM0", "out")
     assert args.connect == ["tcp/127.0.0.1:7447"]
     record = build_parser().parse_args(["record", "routes", "--platform", "dry-run"])
     assert record.out == "routes" and record.label is Command.MIDDLE

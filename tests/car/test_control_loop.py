@@ -6,8 +6,8 @@ import threading
 
 import pytest
 
-from phone_side.car.control_loop import ControlLoop, LoopConfig, apply_limits
-from phone_side.car.watchdog import WatchdogConfig
+from phone_side.car.control_loop import ControlLoop, apply_limits
+from phone_side.car.settings import DriveSettings
 from shared import Command, Control, ControlAction, ManualClock, Mode, encode
 from tests.car.helpers import (
     VEHICLE,
@@ -29,7 +29,8 @@ class Rig:
         self.policy = FakePolicy()
         self.link = FakeLink()
         self.loop = ControlLoop(
-            LoopConfig(vehicle=VEHICLE, **config),  # type: ignore[arg-type]
+            DriveSettings(**config),  # type: ignore[arg-type]
+            vehicle=VEHICLE,
             camera=self.camera,
             actuator=self.actuator,
             policy=self.policy,
@@ -112,20 +113,20 @@ def test_busy_publisher_is_counted_and_nothing_registered() -> None:
 
 
 def test_throttle_cap_and_limits() -> None:
-    config = LoopConfig(vehicle=VEHICLE, max_throttle=0.3, fallback_throttle_scale=0.5)
-    assert apply_limits(2.0, 5.0, mode=Mode.ADVISED, config=config) == (1.0, 0.3)
-    assert apply_limits(-2.0, 0.4, mode=Mode.FALLBACK, config=config) == (-1.0, 0.2)
-    assert apply_limits(0.5, 1.0, mode=Mode.STOPPED, config=config) == (0.0, 0.0)
+    settings = DriveSettings(max_throttle=0.3, fallback_throttle_scale=0.5)
+    assert apply_limits(2.0, 5.0, mode=Mode.ADVISED, settings=settings) == (1.0, 0.3)
+    assert apply_limits(-2.0, 0.4, mode=Mode.FALLBACK, settings=settings) == (-1.0, 0.2)
+    assert apply_limits(0.5, 1.0, mode=Mode.STOPPED, settings=settings) == (0.0, 0.0)
 
 
 def test_older_advice_drives_slower() -> None:
-    config = LoopConfig(vehicle=VEHICLE, full_speed_age_s=1.5, fallback_throttle_scale=0.5)
-    assert apply_limits(0.0, 0.6, mode=Mode.ADVISED, config=config, age_s=1.0) == (0.0, 0.6)
-    assert apply_limits(0.0, 0.6, mode=Mode.ADVISED, config=config, age_s=3.0) == (0.0, 0.3)
+    settings = DriveSettings(full_speed_age_s=1.5, fallback_throttle_scale=0.5)
+    assert apply_limits(0.0, 0.6, mode=Mode.ADVISED, settings=settings, age_s=1.0) == (0.0, 0.6)
+    assert apply_limits(0.0, 0.6, mode=Mode.ADVISED, settings=settings, age_s=3.0) == (0.0, 0.3)
     # Fallback has its own scale; the age of advice no longer held does not count.
-    assert apply_limits(0.0, 0.6, mode=Mode.FALLBACK, config=config, age_s=3.0) == (0.0, 0.3)
+    assert apply_limits(0.0, 0.6, mode=Mode.FALLBACK, settings=settings, age_s=3.0) == (0.0, 0.3)
     with pytest.raises(ValueError, match="full_speed_age_s"):
-        LoopConfig(vehicle=VEHICLE, full_speed_age_s=0.0)
+        DriveSettings(full_speed_age_s=0.0)
 
 
 def test_telemetry_rate_and_content() -> None:
@@ -154,7 +155,7 @@ def test_stop_and_resume_controls() -> None:
 
 
 def test_camera_stall_stops_and_recovery_resumes() -> None:
-    rig = Rig(watchdog=WatchdogConfig(camera_stall_s=0.2))
+    rig = Rig(camera_stall_s=0.2)
     assert rig.tick(capture=False).decision.mode is Mode.STOPPED  # no frame yet
     rig.tick()
     modes = [rig.tick(capture=False).decision.mode for _ in range(10)]

@@ -11,7 +11,8 @@ import pytest
 import zenoh
 
 from phone_side.car.advisor_link import ZenohLink
-from phone_side.car.control_loop import ControlLoop, LoopConfig
+from phone_side.car.control_loop import ControlLoop
+from phone_side.car.settings import DriveSettings
 from phone_side.lab.sim.platform import SimPlatform
 from shared import (
     Command,
@@ -96,7 +97,8 @@ class Car:
         self.platform = SimPlatform(FakeSim(steps_to_goal=10**6), self.clock)
         self.link = ZenohLink(loopback.car, VEHICLE, jpeg_quality=70)
         self.loop = ControlLoop(
-            LoopConfig(vehicle=VEHICLE, rate_hz=RATE_HZ, **config),  # type: ignore[arg-type]
+            DriveSettings(rate_hz=RATE_HZ, **config),  # type: ignore[arg-type]
+            vehicle=VEHICLE,
             camera=self.platform.camera,
             actuator=self.platform.actuator,
             policy=FakePolicy(),

@@ -5,9 +5,10 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-from phone_side.car.control_loop import ControlLoop, LoopConfig
+from phone_side.car.control_loop import ControlLoop
 from phone_side.car.dataset import load_dataset
 from phone_side.car.recorder import Recorder
+from phone_side.car.settings import DriveSettings
 from phone_side.car.teleop import Teleop, TeleopPolicy, read_keys_forever
 from shared import Command, ManualClock, Mode
 from tests.car.helpers import VEHICLE, FakeCamera, RecordingActuator
@@ -50,7 +51,8 @@ def test_teleop_drives_the_loop_and_records_a_labelled_route(tmp_path: Path) -> 
     teleop = Teleop()
     recorder = Recorder(tmp_path, camera_profile="sim")
     loop = ControlLoop(
-        LoopConfig(vehicle=VEHICLE),
+        DriveSettings(),
+        vehicle=VEHICLE,
         camera=camera,
         actuator=actuator,
         policy=TeleopPolicy(teleop),

@@ -8,9 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from phone_side.car.control_loop import ControlLoop, LoopConfig
+from phone_side.car.control_loop import ControlLoop
 from phone_side.car.rate import RateKeeper
-from phone_side.car.watchdog import Watchdog, WatchdogConfig
+from phone_side.car.settings import DriveSettings
+from phone_side.car.watchdog import Watchdog
 from shared import Command, ManualClock, Mode, MonotonicClock
 from tests.car.helpers import VEHICLE, FakeAction, FakeCamera, RecordingActuator
 
@@ -18,7 +19,7 @@ MS = 1_000_000
 
 
 def test_camera_stall_clears_itself_latched_reasons_need_resume() -> None:
-    watchdog = Watchdog(WatchdogConfig(max_missed_deadlines=3, camera_stall_s=0.1))
+    watchdog = Watchdog(max_missed_deadlines=3, camera_stall_s=0.1)
     watchdog.note_camera(0, None)
     assert watchdog.reasons == ("camera_stall",)
     watchdog.note_camera(50 * MS, 0)
@@ -41,7 +42,7 @@ def test_camera_stall_clears_itself_latched_reasons_need_resume() -> None:
 
 
 def test_deadline_check_can_be_off() -> None:
-    watchdog = Watchdog(WatchdogConfig(max_missed_deadlines=0))
+    watchdog = Watchdog(max_missed_deadlines=0, camera_stall_s=0.5)
     watchdog.note_camera(0, 0)
     for _ in range(100):
         watchdog.note_deadline(True)
@@ -80,7 +81,8 @@ def test_loop_that_cannot_keep_time_stops_the_car() -> None:
     camera = FakeCamera(clock)
     actuator = RecordingActuator()
     loop = ControlLoop(
-        LoopConfig(vehicle=VEHICLE, rate_hz=100.0, watchdog=WatchdogConfig(max_missed_deadlines=3)),
+        DriveSettings(rate_hz=100.0, max_missed_deadlines=3),
+        vehicle=VEHICLE,
         camera=camera,
         actuator=actuator,
         policy=SlowPolicy(),

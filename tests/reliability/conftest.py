@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from phone_side.car.advisor_link import ZenohLink
-from phone_side.car.control_loop import ControlLoop, LoopConfig, TickReport
-from phone_side.car.watchdog import WatchdogConfig
+from phone_side.car.control_loop import ControlLoop, TickReport
+from phone_side.car.settings import DriveSettings
 from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
 from phone_side.lab.sim.platform import SimPlatform
 from shared import Mode, MonotonicClock, SessionConfig, open_session
@@ -87,14 +87,10 @@ class SimCar:
         # Creeps forward (0.05 m/s) so a run never reaches the cone.
         self.policy = FakePolicy(steer=0.05, throttle=0.05)
         self.loop = ControlLoop(
-            LoopConfig(
-                vehicle=vehicle,
-                rate_hz=rate_hz,
-                max_age_s=MAX_AGE_S,
-                # As `codriver-car drive --platform sim` sets it: simulation time advances per
-                # tick, so the deadline stop is off; lateness is measured here instead.
-                watchdog=WatchdogConfig(max_missed_deadlines=0),
-            ),
+            # As `codriver-car drive --platform sim` has it: simulation time advances per
+            # tick, so the deadline stop is off; lateness is measured here instead.
+            DriveSettings(rate_hz=rate_hz, max_age_s=MAX_AGE_S, max_missed_deadlines=0),
+            vehicle=vehicle,
             camera=self.platform.camera,
             actuator=self.platform.actuator,
             policy=self.policy,
@@ -280,7 +276,7 @@ class FastCar:
         *,
         rate_hz: float = RATE_HZ,
         max_age_s: float = MAX_AGE_S,
-        watchdog: WatchdogConfig | None = None,
+        camera_stall_s: float = DriveSettings().camera_stall_s,
     ) -> None:
         from tests.car.helpers import FakePolicy
 
@@ -293,12 +289,13 @@ class FastCar:
         self.link = AgeRecordingLink(self.zenoh_link, self.clock)
         self.policy = FakePolicy()
         self.loop = ControlLoop(
-            LoopConfig(
-                vehicle=vehicle,
+            DriveSettings(
                 rate_hz=rate_hz,
                 max_age_s=max_age_s,
-                watchdog=watchdog or WatchdogConfig(max_missed_deadlines=0),
+                camera_stall_s=camera_stall_s,
+                max_missed_deadlines=0,
             ),
+            vehicle=vehicle,
             camera=self.camera,
             actuator=self.actuator,
             policy=self.policy,

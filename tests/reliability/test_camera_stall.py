@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import time
 
-from phone_side.car.watchdog import WatchdogConfig
 from shared import Mode
 from tests.conftest import Loopback, wait_until
 from tests.reliability.conftest import ON_TIME_TOLERANCE_S, FastCar
@@ -15,7 +14,7 @@ STALL_S = 0.3
 
 
 def test_camera_stall_stops_the_car_within_its_configured_time(loopback: Loopback) -> None:
-    car = FastCar(loopback.car, "car-1", watchdog=WatchdogConfig(camera_stall_s=STALL_S))
+    car = FastCar(loopback.car, "car-1", camera_stall_s=STALL_S)
     try:
         car.start()
         assert wait_until(lambda: car.log.last_mode() is Mode.FALLBACK, timeout_s=5.0)

@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared import CodriverError, Command, Mode
+from phone_side.car.settings import DriveSettings
+from shared import CodriverError, Command, Mode, add_setting_args, given_settings
 
 if TYPE_CHECKING:
     from phone_side.car.control_loop import TickReport
@@ -34,12 +35,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add("--scenario", default="zigzag", help="built-in scenario or JSON file (zigzag)")
     add("--seed", type=int, default=0, help="scenario seed (0)")
     add("--backend", choices=("vision", "oracle"), default="vision", help="advisor (vision)")
-    add("--policy", metavar="PATH", help="policy checkpoint (the shipped default)")
     add("--out", type=Path, default=Path("runs/demo"), help="where the GIF and plot go")
-    add("--rate", type=float, default=30.0, help="control rate, Hz (30)")
-    add("--max-age", type=float, default=2.0, help="instruction max age, s (2)")
     add("--http-port", type=int, default=0, help="dashboard port (0: a free one)")
     add("--max-seconds", type=float, help="stop after this many seconds (the scenario's timeout)")
+    add_setting_args(parser.add_argument_group("car"), DriveSettings)
     parser.set_defaults(func=run)
 
 
@@ -55,6 +54,11 @@ class Recording:
 
 
 def run(args: argparse.Namespace) -> int:
+    try:
+        settings = DriveSettings(**given_settings(DriveSettings, args))
+    except ValueError as err:  # an out-of-range flag
+        print(f"codriver-car demo: error: {err}")
+        return 2
     from phone_side.lab.evaluation.server_process import (
         ServerProcess,
         free_local_endpoint,
@@ -70,22 +74,23 @@ def run(args: argparse.Namespace) -> int:
         with ServerProcess(server_args) as server:
             print(f"advisor: codriver-server pid {server.pid}, backend {args.backend}")
             print(f"dashboard: http://127.0.0.1:{http_port}/")
-            recording, outcome = _drive(args, endpoint)
+            recording, outcome = _drive(args, settings, endpoint)
     except KeyboardInterrupt:
         print("demo interrupted; the advisor process was stopped")
         return 130
     except (CodriverError, TimeoutError, OSError) as err:
         print(f"codriver-car demo: error: {err}")
         return 2
-    _report(args, recording, outcome)
+    _report(args, settings, recording, outcome)
     return 0 if outcome is not None and outcome.kind == "success" else 1
 
 
-def _drive(args: argparse.Namespace, endpoint: str) -> tuple[Recording, Outcome | None]:
+def _drive(
+    args: argparse.Namespace, settings: DriveSettings, endpoint: str
+) -> tuple[Recording, Outcome | None]:
     from phone_side.car.advisor_link import ZenohLink
-    from phone_side.car.control_loop import ControlLoop, LoopConfig
+    from phone_side.car.control_loop import ControlLoop
     from phone_side.car.policy.inference import DrivingPolicy
-    from phone_side.car.watchdog import WatchdogConfig
     from phone_side.lab.evaluation.trial import wait_for
     from phone_side.lab.sim.hallway_sim import HallwaySim
     from phone_side.lab.sim.platform import SimPlatform
@@ -94,24 +99,20 @@ def _drive(args: argparse.Namespace, endpoint: str) -> tuple[Recording, Outcome 
 
     clock = MonotonicClock()
     scenario = load_scenario(args.scenario)
-    policy = DrivingPolicy.load(args.policy, threads=1)
+    policy = DrivingPolicy.load(settings.policy, threads=settings.threads)
     session_config = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
     with (
         open_session(session_config) as session,
-        ZenohLink(session, "demo-car") as link,
-        SimPlatform(HallwaySim(scenario, seed=args.seed, control_hz=args.rate), clock) as platform,
+        ZenohLink(session, "demo-car", jpeg_quality=settings.jpeg_quality) as link,
+        SimPlatform(
+            HallwaySim(scenario, seed=args.seed, control_hz=settings.rate_hz), clock
+        ) as platform,
     ):
         wait_for(lambda: link.advisor_present, 15.0, "the advisor never subscribed")
-        # A late tick cannot hurt a simulated car (the simulation steps once per tick), so the
-        # missed-deadline stop is off, as `drive --platform sim` has it.
-        config = LoopConfig(
-            vehicle="demo-car", rate_hz=args.rate, max_age_s=args.max_age,
-            watchdog=WatchdogConfig(max_missed_deadlines=0),
-        )  # fmt: skip
         loop = ControlLoop(
-            config,
+            settings, vehicle="demo-car",
             camera=platform.camera, actuator=platform.actuator, policy=policy,
-            clock=clock, link=link,
+            clock=clock, link=link, stepped=True,
         )  # fmt: skip
         platform.reset(args.seed)
         recording = Recording()
@@ -130,10 +131,10 @@ def _drive(args: argparse.Namespace, endpoint: str) -> tuple[Recording, Outcome 
                 recording.frames.append(_overlay(frame.image_rgb, report))
 
         max_s = args.max_seconds or scenario.timeout_s + 1.0
-        print(f"driving {scenario.name} in real time at {args.rate:g} Hz (Ctrl-C stops)")
+        print(f"driving {scenario.name} in real time at {settings.rate_hz:g} Hz (Ctrl-C stops)")
         loop.run(
             threading.Event(),
-            max_ticks=int(max_s * args.rate),
+            max_ticks=int(max_s * settings.rate_hz),
             until=lambda: platform.done,
             on_tick=on_tick,
         )
@@ -157,12 +158,17 @@ def _overlay(image_rgb: np.ndarray, report: TickReport) -> np.ndarray:
     return canvas
 
 
-def _report(args: argparse.Namespace, recording: Recording, outcome: Outcome | None) -> None:
+def _report(
+    args: argparse.Namespace,
+    settings: DriveSettings,
+    recording: Recording,
+    outcome: Outcome | None,
+) -> None:
     from PIL import Image
 
     kind = "timeout" if outcome is None else outcome.kind
     detail = outcome.detail if outcome is not None and outcome.kind == "collision" else ""
-    t_s = recording.ticks / args.rate if outcome is None else outcome.t_s
+    t_s = recording.ticks / settings.rate_hz if outcome is None else outcome.t_s
     advised = recording.advised / recording.ticks if recording.ticks else 0.0
     print(f"outcome: {kind}{f' ({detail})' if detail else ''} after {t_s:.1f} s")
     print(f"advised {advised:.0%} of {recording.ticks} ticks", end="")

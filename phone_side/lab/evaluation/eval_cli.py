@@ -16,7 +16,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from shared import CodriverError, SessionConfig
+from phone_side.car.settings import DriveSettings
+from phone_side.lab.evaluation.settings import TrialSettings
+from shared import CodriverError, SessionConfig, add_setting_args
 
 if TYPE_CHECKING:
     from phone_side.lab.evaluation.stats import TrialResult
@@ -54,45 +56,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--connect", metavar="ENDPOINT", help="use this running codriver-server, not a new one"
     )
-    parser.add_argument(
-        "--latency",
-        type=float,
-        default=0.0,
-        metavar="S",
-        help="advisor latency in simulation seconds (0)",
-    )
-    parser.add_argument(
-        "--error-rate",
-        type=float,
-        default=0.0,
-        metavar="P",
-        help="chance an answer is flipped to a wrong one (0)",
-    )
-    parser.add_argument(
-        "--max-age",
-        type=float,
-        metavar="S",
-        help="instruction max age (default: max(2, latency + 1))",
-    )
-    parser.add_argument("--inflight", type=int, default=1, help="frames in flight (1)")
-    parser.add_argument("--advise-hz", type=float, default=10.0, help="frames/s to the advisor")
-    parser.add_argument(
-        "--fallback-throttle-scale",
-        type=float,
-        default=1.0,
-        metavar="F",
-        help="throttle scale while no fresh instruction is held (1)",
-    )
-    parser.add_argument(
-        "--max-throttle", type=float, default=1.0, metavar="T", help="throttle cap (1)"
-    )
-    parser.add_argument(
-        "--full-speed-age",
-        type=float,
-        metavar="S",
-        help="advised by an instruction older than S, throttle x S / age (off)",
-    )
-    parser.add_argument("--policy", metavar="PATH", help="policy checkpoint (shipped default)")
+    add_setting_args(parser.add_argument_group("advisor model"), TrialSettings)
+    # No telemetry is evaluated, and ticks run in simulation time: no deadline to miss.
+    add_setting_args(
+        parser.add_argument_group("car"), DriveSettings,
+        exclude=("telemetry_hz", "max_missed_deadlines"),
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="first trial's seed (0)")
     parser.add_argument(
         "--workers",
@@ -121,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.suite is None:
             batches = [single_batch(args)]
+            _warn_if_stale_on_arrival(batches[0].settings)
         else:
             batches = (paper_suite if args.suite == "paper" else tuning_suite)(args)
         started = time.monotonic()
@@ -151,6 +121,14 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         write_suite_outputs(args.out, batches, summaries, payload)
     return 0
+
+
+def _warn_if_stale_on_arrival(settings: TrialSettings) -> None:
+    if settings.advisor == "server" and settings.latency_s >= settings.driving.max_age_s:
+        print(
+            f"note: every answer arrives older than --max-age {settings.driving.max_age_s:g} s "
+            f"(latency {settings.latency_s:g} s), so none is used; pass a larger --max-age"
+        )
 
 
 def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResult]]:

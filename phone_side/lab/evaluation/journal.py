@@ -19,8 +19,9 @@ def batch_key(batch: Batch) -> str:
     """Name, every setting not at its default, and what the scenario and policy files hold: a
     changed setting or an edited file is a different batch, never mixed in."""
     settings = batch.settings
-    policy = Path(settings.policy) if settings.policy is not None else DEFAULT_MODEL_PATH
-    files = {"scenario": _digest(scenario_path(settings.scenario)), "policy": _digest(policy)}
+    policy = settings.driving.policy
+    policy_path = Path(policy) if policy is not None else DEFAULT_MODEL_PATH
+    files = {"scenario": _digest(scenario_path(settings.scenario)), "policy": _digest(policy_path)}
     return batch.name + " " + json.dumps({**settings.changed(), "files": files}, sort_keys=True)
 
 

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import zenoh
 
+from phone_side.lab.evaluation.settings import TrialSettings
 from phone_side.lab.evaluation.stats import TrialResult
-from phone_side.lab.evaluation.trial import Driver, TrialSettings
+from phone_side.lab.evaluation.trial import Driver
 from shared import SessionConfig, open_session
 
 log = logging.getLogger(__name__)

@@ -6,7 +6,9 @@ import argparse
 import math
 from dataclasses import dataclass, replace
 
-from phone_side.lab.evaluation.trial import TrialSettings
+from phone_side.car.settings import DriveSettings
+from phone_side.lab.evaluation.settings import TrialSettings
+from shared import given_settings
 
 PAPER_SCENARIOS = ("S010", "zigzag", "S110", "S011", "moving-car", "moving-ped", "moving-car-ped")
 PAPER_ADVISORS = (None, "vision", "oracle")  # None: the policy alone
@@ -29,9 +31,10 @@ class Batch:
     backend: str | None
 
 
-def default_max_age_s(latency_s: float) -> float:
-    """An instruction must be usable on arrival: at least its latency plus a margin."""
-    return max(2.0, latency_s + 1.0)
+def usable_max_age_s(latency_s: float) -> float:
+    """The suites' max age at a latency: an answer must be usable on arrival, so at least its
+    latency plus a margin (and never below the car's default, 2 s)."""
+    return max(DriveSettings().max_age_s, latency_s + 1.0)
 
 
 def pipeline_depth(latency_s: float, advise_hz: float) -> int:
@@ -47,11 +50,9 @@ def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
     advice beyond FULL_SPEED_AGE_S."""
     if latency_s <= 0:
         raise ValueError("the tuned setting is for a latency > 0")
-    advise_hz = min(settings.advise_hz, PIPELINE_FRAMES / latency_s)
-    return replace(
-        settings,
-        latency_s=latency_s,
-        max_age_s=default_max_age_s(latency_s),
+    advise_hz = min(settings.driving.advise_hz, PIPELINE_FRAMES / latency_s)
+    return replace(settings, latency_s=latency_s).drive(
+        max_age_s=usable_max_age_s(latency_s),
         advise_hz=advise_hz,
         inflight=pipeline_depth(latency_s, advise_hz),
         fallback_throttle_scale=min(0.5, 1.0 / latency_s),
@@ -60,18 +61,11 @@ def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
 
 
 def _base(args: argparse.Namespace, scenario: str) -> TrialSettings:
+    """The trial and driving settings the command line gave, for `scenario`."""
     return TrialSettings(
-        scenario=scenario,
-        latency_s=args.latency,
-        error_rate=args.error_rate,
-        max_age_s=args.max_age if args.max_age is not None else default_max_age_s(args.latency),
-        inflight=args.inflight,
-        advise_hz=args.advise_hz,
-        fallback_throttle_scale=args.fallback_throttle_scale,
-        max_throttle=args.max_throttle,
-        full_speed_age_s=args.full_speed_age,
-        policy=args.policy,
-    )
+        scenario, **given_settings(TrialSettings, args),
+        driving=DriveSettings(**given_settings(DriveSettings, args)),
+    )  # fmt: skip
 
 
 def _batch(
@@ -109,8 +103,8 @@ def paper_suite(args: argparse.Namespace) -> list[Batch]:
     ]
     for backend in ("oracle", "vision"):
         for latency_s in LATENCIES_S:
-            settings = replace(
-                _base(args, "zigzag"), latency_s=latency_s, max_age_s=default_max_age_s(latency_s)
+            settings = replace(_base(args, "zigzag"), latency_s=latency_s).drive(
+                max_age_s=usable_max_age_s(latency_s)
             )
             batches.append(
                 _batch(f"zigzag {backend} latency {latency_s:g}s", settings, backend, args)
@@ -130,30 +124,29 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
     """At a latency where the naive setting fails (--latency, 2 s if not given), what the
     design allows: frames in flight (up to a full pipeline, latency x frame rate), a slow-down
     while no fresh instruction is held, a speed cap, and the instruction max age."""
-    latency_s = args.latency or 2.0
-    naive = replace(
-        _base(args, "zigzag"),
-        latency_s=latency_s,
+    base = _base(args, "zigzag")
+    latency_s = base.latency_s or 2.0
+    naive = replace(base, latency_s=latency_s).drive(
         inflight=1,
         fallback_throttle_scale=1.0,
         max_throttle=1.0,
-        max_age_s=default_max_age_s(latency_s),
+        max_age_s=usable_max_age_s(latency_s),
     )
-    pipeline = pipeline_depth(latency_s, naive.advise_hz)
+    pipeline = pipeline_depth(latency_s, naive.driving.advise_hz)
     variants = {"naive": naive}
     for inflight in sorted({4, 8, pipeline}):
-        variants[f"inflight {inflight}"] = replace(naive, inflight=inflight)
+        variants[f"inflight {inflight}"] = naive.drive(inflight=inflight)
     for scale in (0.5, 0.25, 0.0):
-        variants[f"slow-down {scale:g}"] = replace(naive, fallback_throttle_scale=scale)
+        variants[f"slow-down {scale:g}"] = naive.drive(fallback_throttle_scale=scale)
     for cap in (0.75, 0.5):
-        variants[f"speed cap {cap:g}"] = replace(naive, max_throttle=cap)
+        variants[f"speed cap {cap:g}"] = naive.drive(max_throttle=cap)
     for max_age_s in (latency_s + 0.5, latency_s + 3.0):
-        variants[f"max age {max_age_s:g}s"] = replace(naive, max_age_s=max_age_s)
-    variants[f"inflight {pipeline} + speed cap 0.75"] = replace(
-        naive, inflight=pipeline, max_throttle=0.75
+        variants[f"max age {max_age_s:g}s"] = naive.drive(max_age_s=max_age_s)
+    variants[f"inflight {pipeline} + speed cap 0.75"] = naive.drive(
+        inflight=pipeline, max_throttle=0.75
     )
-    variants[f"inflight {pipeline} + slow-down 0.5"] = replace(
-        naive, inflight=pipeline, fallback_throttle_scale=0.5
+    variants[f"inflight {pipeline} + slow-down 0.5"] = naive.drive(
+        inflight=pipeline, fallback_throttle_scale=0.5
     )
     backend = args.backend
     return [

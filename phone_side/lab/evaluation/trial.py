@@ -3,61 +3,19 @@ episodes; each episode runs in simulation time as fast as the machine allows."""
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import replace
 
 import zenoh
 
-from phone_side.car.control_loop import ControlLoop, LoopConfig, TickReport
+from phone_side.car.control_loop import ControlLoop, TickReport
 from phone_side.lab.evaluation.latency import LatencyGate
 from phone_side.lab.evaluation.link import EvalLink, FixedAdvice
+from phone_side.lab.evaluation.settings import TrialSettings
 from phone_side.lab.evaluation.stats import TrialResult
 from phone_side.lab.sim.platform import SimPlatform
 from shared import Command, Keys, ManualClock, Mode
-
-AdvisorKind = Literal["none", "server", "fixed"]
-
-
-@dataclass(frozen=True)
-class TrialSettings:
-    """Everything that defines a batch of trials except the seeds."""
-
-    scenario: str
-    advisor: AdvisorKind = "none"
-    latency_s: float = 0.0
-    error_rate: float = 0.0
-    max_age_s: float = 2.0
-    inflight: int = 1
-    advise_hz: float = 10.0
-    fallback_throttle_scale: float = 1.0
-    max_throttle: float = 1.0  # a speed cap: less distance driven per second of latency
-    full_speed_age_s: float | None = None  # advised by older advice: throttle x this / age
-    rate_hz: float = 30.0
-    jpeg_quality: int = 80
-    policy: str | None = None  # checkpoint path; None = the shipped default
-    key_prefix: str = "codriver"  # the advisor's; each started advisor gets its own
-    fixed_command: str | None = None  # advisor "fixed": this instruction for every frame
-
-    def describe(self) -> str:
-        if self.advisor == "none":
-            return f"{self.scenario} policy alone"
-        if self.advisor == "fixed":
-            return f"{self.scenario} instructed {self.fixed_command}"
-        return (
-            f"{self.scenario} advised, latency {self.latency_s:g} s, errors {self.error_rate:g}, "
-            f"max age {self.max_age_s:g} s, in flight {self.inflight}"
-        )
-
-    def to_json(self) -> dict[str, object]:
-        return dataclasses.asdict(self)
-
-    def changed(self) -> dict[str, object]:
-        """The fields that differ from their defaults (a new field leaves old keys alone)."""
-        defaults = {f.name: f.default for f in dataclasses.fields(self)}
-        return {k: v for k, v in self.to_json().items() if defaults.get(k) != v}
 
 
 class Driver:
@@ -73,7 +31,6 @@ class Driver:
         *,
         vehicle: str,
         session: zenoh.Session | None = None,
-        threads: int = 1,
         connect_timeout_s: float = 15.0,
     ) -> None:
         from phone_side.car.policy.inference import DrivingPolicy
@@ -84,10 +41,11 @@ class Driver:
             raise ValueError("an advised trial needs a zenoh session")
         self.settings = settings
         self.clock = ManualClock()
-        self.tick_ns = round(1e9 / settings.rate_hz)
+        driving = settings.driving
+        self.tick_ns = round(1e9 / driving.rate_hz)
         scenario = load_scenario(settings.scenario)
-        self.max_ticks = int((scenario.timeout_s + 1.0) * settings.rate_hz)
-        self.platform = SimPlatform(HallwaySim(scenario, control_hz=settings.rate_hz), self.clock)
+        self.max_ticks = int((scenario.timeout_s + 1.0) * driving.rate_hz)
+        self.platform = SimPlatform(HallwaySim(scenario, control_hz=driving.rate_hz), self.clock)
         self.gate: LatencyGate | None = None
         self.link: EvalLink | FixedAdvice | None = None
         if settings.advisor == "fixed":
@@ -99,28 +57,20 @@ class Driver:
             self.gate = LatencyGate(settings.latency_s, error_rate=settings.error_rate)
             eval_link = EvalLink(
                 session, vehicle, self.gate, self.clock,
-                keys=Keys(settings.key_prefix), jpeg_quality=settings.jpeg_quality,
+                keys=Keys(settings.key_prefix), jpeg_quality=driving.jpeg_quality,
             )  # fmt: skip
             self.link = eval_link
             wait_for(lambda: eval_link.matched, connect_timeout_s,
                      "no advisor subscribes to this car's frames")  # fmt: skip
-        config = LoopConfig(
-            vehicle=vehicle,
-            rate_hz=settings.rate_hz,
-            advise_hz=settings.advise_hz if self.link is not None else 0.0,
-            inflight=settings.inflight,
-            max_age_s=settings.max_age_s,
-            fallback_throttle_scale=settings.fallback_throttle_scale,
-            max_throttle=settings.max_throttle,
-            full_speed_age_s=settings.full_speed_age_s,
-        )
         self.loop = ControlLoop(
-            config,
+            driving if self.link is not None else replace(driving, advise_hz=0.0),
+            vehicle=vehicle,
             camera=self.platform.camera,
             actuator=self.platform.actuator,
-            policy=DrivingPolicy.load(settings.policy, threads=threads),
+            policy=DrivingPolicy.load(driving.policy, threads=driving.threads),
             clock=self.clock,
             link=self.link,
+            stepped=True,
         )
 
     def run(self, seed: int, on_tick: Callable[[TickReport], None] | None = None) -> TrialResult:

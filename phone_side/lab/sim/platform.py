@@ -106,11 +106,11 @@ def _add_args(group: argparse._ArgumentGroup) -> None:
     group.add_argument("--scenario", default="S010", help="simulator scenario")
 
 
-def _open(args: argparse.Namespace, clock: Clock) -> Platform:
+def _open(args: argparse.Namespace, clock: Clock, rate_hz: float) -> Platform:
     from phone_side.lab.sim.hallway_sim import HallwaySim
     from phone_side.lab.sim.scenario import load_scenario
 
-    sim = HallwaySim(load_scenario(args.scenario), seed=args.seed, control_hz=args.rate)
+    sim = HallwaySim(load_scenario(args.scenario), seed=args.seed, control_hz=rate_hz)
     return SimPlatform(sim, clock).as_platform()
 
 

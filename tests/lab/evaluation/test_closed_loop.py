@@ -7,9 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from phone_side.car.settings import DriveSettings
 from phone_side.cli import main
 from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
-from phone_side.lab.evaluation.trial import Driver, TrialSettings
+from phone_side.lab.evaluation.settings import TrialSettings
+from phone_side.lab.evaluation.trial import Driver
 from shared import SessionConfig, open_session
 
 
@@ -17,8 +19,8 @@ def test_advice_is_never_applied_before_capture_plus_latency(random_policy: Path
     endpoint = free_local_endpoint()
     latency_s = 0.4
     settings = TrialSettings(
-        scenario="zigzag", advisor="server", latency_s=latency_s, max_age_s=2.0,
-        policy=str(random_policy),
+        scenario="zigzag", advisor="server", latency_s=latency_s,
+        driving=DriveSettings(max_age_s=2.0, policy=str(random_policy)),
     )  # fmt: skip
     car = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
     with (
@@ -79,8 +81,9 @@ def test_demo_drives_with_the_advisor_and_writes_its_pictures(
 
 def test_the_fixed_advisor_drives_one_row_of_the_policy(random_policy: Path) -> None:
     settings = TrialSettings(
-        scenario="S010", advisor="fixed", fixed_command="LEFT", policy=str(random_policy)
-    )
+        scenario="S010", advisor="fixed", fixed_command="LEFT",
+        driving=DriveSettings(policy=str(random_policy)),
+    )  # fmt: skip
     with Driver(settings, vehicle="fixed") as driver:
         result = driver.run(0)
     assert result.advised_ticks >= result.ticks - 2  # answered from the second tick on
@@ -90,7 +93,8 @@ def test_the_fixed_advisor_drives_one_row_of_the_policy(random_policy: Path) -> 
 
 def test_a_speed_cap_limits_every_applied_throttle(random_policy: Path) -> None:
     def throttles(cap: float) -> list[float]:
-        settings = TrialSettings(scenario="S010", max_throttle=cap, policy=str(random_policy))
+        driving = DriveSettings(max_throttle=cap, policy=str(random_policy))
+        settings = TrialSettings(scenario="S010", driving=driving)
         applied: list[float] = []
         with Driver(settings, vehicle="capped") as driver:
             driver.run(0, on_tick=lambda report: applied.append(report.decision.throttle))

@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 
 from phone_side.lab.evaluation.journal import Journal
+from phone_side.lab.evaluation.settings import TrialSettings
 from phone_side.lab.evaluation.stats import TrialResult
 from phone_side.lab.evaluation.suite import Batch
-from phone_side.lab.evaluation.trial import TrialSettings
 from phone_side.lab.sim.scenario import SCENARIO_DIR
 
 BATCH = Batch("zigzag oracle", TrialSettings("zigzag", advisor="server"), (0, 1, 2), "oracle")

@@ -6,9 +6,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from phone_side.lab.evaluation.report import _series, write_suite_outputs
+from phone_side.lab.evaluation.settings import TrialSettings
 from phone_side.lab.evaluation.stats import TrialResult, summarize
 from phone_side.lab.evaluation.suite import Batch
-from phone_side.lab.evaluation.trial import TrialSettings
 
 ZIGZAG = TrialSettings("zigzag", advisor="server", latency_s=2.0)
 WIN = TrialResult(0, "success", "", 20.0, 600, 500, (2.1,))
@@ -23,7 +23,7 @@ def _write(out: Path, batches: list[Batch]) -> set[str]:
 
 def test_settings_at_one_latency_get_a_bar_per_setting(tmp_path: Path) -> None:
     batches = [
-        Batch(f"zigzag oracle latency 2s {label}", replace(ZIGZAG, inflight=n), (0, 1), "oracle")
+        Batch(f"zigzag oracle latency 2s {label}", ZIGZAG.drive(inflight=n), (0, 1), "oracle")
         for n, label in ((1, "naive"), (8, "inflight 8"), (20, "inflight 20"))
     ]
     assert _write(tmp_path, batches) == {"results.json", "results.md", "settings.png"}

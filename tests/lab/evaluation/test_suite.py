@@ -21,7 +21,7 @@ def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     zigzag = {b.name: b for b in batches if b.settings.scenario == "zigzag"}
     assert zigzag["zigzag none"].settings.advisor == "none"
     late = zigzag["zigzag oracle latency 8s"].settings
-    assert (late.latency_s, late.max_age_s, late.advisor) == (8.0, 9.0, "server")
+    assert (late.latency_s, late.driving.max_age_s, late.advisor) == (8.0, 9.0, "server")
     # Each started advisor answers under its own prefix, so two backends never both answer.
     assert late.key_prefix == "eval/oracle"
     assert zigzag["zigzag vision"].settings.key_prefix == "eval/vision"
@@ -29,26 +29,25 @@ def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     for latency_s, hz, inflight, scale in ((1.0, 10.0, 10, 0.5), (2.0, 10.0, 20, 0.5),
                                            (8.0, 2.5, 20, 0.125)):  # fmt: skip
         setting = zigzag[f"zigzag oracle tuned latency {latency_s:g}s"].settings
-        assert (setting.advise_hz, setting.inflight) == (hz, inflight)
-        assert setting.fallback_throttle_scale == scale
-        assert setting.max_age_s == latency_s + 1.0
+        assert (setting.driving.advise_hz, setting.driving.inflight) == (hz, inflight)
+        assert setting.driving.fallback_throttle_scale == scale
+        assert setting.driving.max_age_s == latency_s + 1.0
     assert zigzag["zigzag oracle errors 0.3"].settings.error_rate == 0.3
     with pytest.raises(ValueError, match="latency > 0"):
         tuned(late, 0.0)
 
 
 def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting() -> None:
-    batches = {
+    suite = {
         b.name.rsplit("2s ", 1)[1]: b.settings for b in tuning_suite(_args("--suite", "tuning"))
     }
-    naive = batches["naive"]
-    assert (naive.latency_s, naive.inflight, naive.fallback_throttle_scale) == (2.0, 1, 1.0)
-    assert (
-        batches["inflight 4"].inflight == 4 and batches["inflight 4"].max_age_s == naive.max_age_s
-    )
-    assert batches["slow-down 0.5"].fallback_throttle_scale == 0.5
+    car = {label: settings.driving for label, settings in suite.items()}
+    assert suite["naive"].latency_s == 2.0
+    assert (car["naive"].inflight, car["naive"].fallback_throttle_scale) == (1, 1.0)
+    assert car["inflight 4"].inflight == 4 and car["inflight 4"].max_age_s == car["naive"].max_age_s
+    assert car["slow-down 0.5"].fallback_throttle_scale == 0.5
     # A full pipeline keeps one frame per period in flight over the whole latency.
-    assert batches["inflight 20"].inflight == 20
-    assert batches["speed cap 0.5"].max_throttle == 0.5
-    assert batches["inflight 20 + speed cap 0.75"].max_throttle == 0.75
-    assert all(s.scenario == "zigzag" and s.advisor == "server" for s in batches.values())
+    assert car["inflight 20"].inflight == 20
+    assert car["speed cap 0.5"].max_throttle == 0.5
+    assert car["inflight 20 + speed cap 0.75"].max_throttle == 0.75
+    assert all(s.scenario == "zigzag" and s.advisor == "server" for s in suite.values())

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from phone_side.car.control_loop import ControlLoop, LoopConfig
+from phone_side.car.control_loop import ControlLoop
+from phone_side.car.settings import DriveSettings
 from phone_side.lab.sim.platform import SimPlatform
 from shared import Frame, ManualClock, Mode
 from tests.car.helpers import VEHICLE, FakeLink, FakePolicy, FakeSim
@@ -39,7 +40,8 @@ def test_evaluation_style_ticks_on_simulation_time() -> None:
     platform = SimPlatform(sim, clock)
     link = FakeLink()
     loop = ControlLoop(
-        LoopConfig(vehicle=VEHICLE, advise_hz=10.0, inflight=3),
+        DriveSettings(advise_hz=10.0, inflight=3),
+        vehicle=VEHICLE,
         camera=platform.camera,
         actuator=platform.actuator,
         policy=FakePolicy(),

@@ -1,0 +1,76 @@
+"""How the car drives, declared once: `drive`, `record`, `demo`, `eval`, the evaluation suites
+and the trial settings are all built from `DriveSettings` (its table is in docs/car.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from shared import setting
+
+# Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
+# so a late tick harms nothing there and the stop is off.
+DEADLINES_ON_A_CAR = 5
+
+
+@dataclass(frozen=True, slots=True)
+class DriveSettings:
+    """Validated once, when built; every field is a declared setting."""
+
+    policy: str | None = setting(
+        None, "policy file: a checkpoint (.pt) or an ONNX export (.onnx)", metavar="PATH",
+        none="the shipped default",
+    )  # fmt: skip
+    # The loop shares the cores with the camera, the frame encoder and the simulator; on a
+    # loaded 2-core box 2 threads were 10x slower at p50 than 1.
+    threads: int = setting(1, "CPU threads for the policy")
+    rate_hz: float = setting(30.0, "control rate", unit="Hz", flag="--rate")
+    telemetry_hz: float = setting(5.0, "telemetry rate", unit="Hz")
+    advise_hz: float = setting(10.0, "most frames a second to the advisor; 0: none", unit="Hz")
+    inflight: int = setting(1, "most unanswered frames at once", metavar="K")
+    max_age_s: float = setting(2.0, "an instruction older than this is never used", unit="s")
+    jpeg_quality: int = setting(80, "JPEG quality of the frames to the advisor", metavar="Q")
+    fallback_throttle_scale: float = setting(
+        1.0, "throttle factor while no fresh instruction is held", metavar="F"
+    )
+    max_throttle: float = setting(1.0, "throttle cap", metavar="T")
+    full_speed_age_s: float | None = setting(
+        None, "advised by an instruction older than this, throttle x this / age", unit="s",
+        none="off",
+    )  # fmt: skip
+    camera_stall_s: float = setting(
+        0.5, "stop when the newest camera frame is older than this", unit="s"
+    )
+    max_missed_deadlines: int | None = setting(
+        None, "stop after this many late ticks in a row; 0: never", metavar="N",
+        none=f"{DEADLINES_ON_A_CAR} on a car, 0 on a simulator",
+    )  # fmt: skip
+
+    def __post_init__(self) -> None:
+        if self.threads < 1:
+            raise ValueError("threads must be >= 1")
+        if self.rate_hz <= 0 or self.telemetry_hz <= 0:
+            raise ValueError("rate_hz and telemetry_hz must be > 0")
+        if self.advise_hz < 0:
+            raise ValueError("advise_hz must be >= 0")
+        if self.inflight < 1:
+            raise ValueError("inflight must be >= 1")
+        if self.max_age_s <= 0:
+            raise ValueError("max_age_s must be > 0")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+        if not 0.0 <= self.fallback_throttle_scale <= 1.0:
+            raise ValueError("fallback_throttle_scale must be in [0, 1]")
+        if self.full_speed_age_s is not None and not self.full_speed_age_s > 0:
+            raise ValueError("full_speed_age_s must be > 0")
+        if not 0.0 <= self.max_throttle <= 1.0:
+            raise ValueError("max_throttle must be in [0, 1]")
+        if self.camera_stall_s <= 0:
+            raise ValueError("camera_stall_s must be > 0")
+        if self.max_missed_deadlines is not None and self.max_missed_deadlines < 0:
+            raise ValueError("max_missed_deadlines must be >= 0")
+
+    def missed_deadlines_limit(self, *, stepped: bool) -> int:
+        """The late ticks in a row that stop the car on this platform; 0: never."""
+        if self.max_missed_deadlines is not None:
+            return self.max_missed_deadlines
+        return 0 if stepped else DEADLINES_ON_A_CAR

@@ -1,0 +1,52 @@
+"""What defines a batch of evaluation trials, declared once beside the car's DriveSettings."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+from phone_side.car.settings import DriveSettings
+from shared import setting
+
+AdvisorKind = Literal["none", "server", "fixed"]
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """Everything that defines a batch of trials except the seeds: the scene, the advisor as
+    the trial models it, and how the car drives (its DriveSettings, declared once)."""
+
+    scenario: str
+    advisor: AdvisorKind = "none"
+    latency_s: float = setting(
+        0.0, "advisor latency in simulation time", unit="s", flag="--latency"
+    )
+    error_rate: float = setting(0.0, "chance an answer is flipped to a wrong one", metavar="P")
+    key_prefix: str = "codriver"  # the advisor's; each started advisor gets its own
+    fixed_command: str | None = None  # advisor "fixed": this instruction for every frame
+    driving: DriveSettings = field(default_factory=DriveSettings)
+
+    def describe(self) -> str:
+        if self.advisor == "none":
+            return f"{self.scenario} policy alone"
+        if self.advisor == "fixed":
+            return f"{self.scenario} instructed {self.fixed_command}"
+        return (
+            f"{self.scenario} advised, latency {self.latency_s:g} s, errors {self.error_rate:g}, "
+            f"max age {self.driving.max_age_s:g} s, in flight {self.driving.inflight}"
+        )
+
+    def drive(self, **changes: Any) -> TrialSettings:
+        """These settings with some DriveSettings changed."""
+        return replace(self, driving=replace(self.driving, **changes))
+
+    def to_json(self) -> dict[str, object]:
+        """One flat map: the trial's own fields, then the driving ones."""
+        own = dataclasses.asdict(self)
+        return {**own, **own.pop("driving")}
+
+    def changed(self) -> dict[str, object]:
+        """The fields that differ from their defaults (a new field leaves old keys alone)."""
+        defaults = TrialSettings(self.scenario).to_json()
+        return {k: v for k, v in self.to_json().items() if k == "scenario" or defaults[k] != v}
