@@ -1,9 +1,11 @@
 """The HTTP face: health, readiness, metrics, status, advice without zenoh, a live dashboard.
 
-Runs on the server's own event loop (uvicorn inside the process), so handlers read the
-server's state directly. With a token set, /v1/* and the dashboard need it, as an
-`Authorization: Bearer` header or, for the browser page and its event stream (EventSource
-cannot send headers), a `token` query parameter. /healthz and /metrics stay open.
+Runs on the server's own event loop (uvicorn inside the process). The handlers see the server
+only through `ServerView`: what they may read, and the two things they may do (ask for advice
+on one image, count a refused request); they never reach into its parts. With a token set,
+/v1/* and the dashboard need it, as an `Authorization: Bearer` header or, for the browser page
+and its event stream (EventSource cannot send headers), a `token` query parameter. /healthz and
+/metrics stay open.
 """
 
 from __future__ import annotations
@@ -14,25 +16,60 @@ import json
 import time
 from collections.abc import AsyncIterator
 from importlib import resources
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from fastapi import FastAPI, HTTPException, Query, Request, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse, StreamingResponse
 
 from advisor_server.imaging import InvalidImage
-from advisor_server.metrics import Gauge, Labels, render
-from shared import MAX_IMAGE_BYTES, is_valid_id
-
-if TYPE_CHECKING:
-    from advisor_server.service import AdvisorServer
+from advisor_server.scheduler import AtCapacity
+from shared import MAX_IMAGE_BYTES, Instruction, is_valid_id
 
 EVENT_PERIOD_S = 0.25  # the dashboard's update rate, whatever the frame rate
 HEARTBEAT_S = 10.0
 
 
-def create_app(server: AdvisorServer) -> FastAPI:
+class ServerView(Protocol):
+    """All the HTTP app knows of the server (AdvisorServer implements it)."""
+
+    @property
+    def server_id(self) -> str: ...
+    @property
+    def token(self) -> str | None: ...
+    @property
+    def stopping(self) -> bool: ...
+    async def ready(self) -> bool: ...
+    def status(self) -> dict[str, Any]:
+        """The /v1/status document."""
+        ...
+
+    def summary(self) -> dict[str, Any]:
+        """Backend, model, requests in flight and drops, for the dashboard."""
+        ...
+
+    def metrics_text(self) -> str:
+        """Every metric in Prometheus' text format."""
+        ...
+
+    def frame_jpeg(self, vehicle: str) -> bytes | None: ...
+    def vehicle_changes(self, since_version: int) -> tuple[int, list[dict[str, Any]]]:
+        """The version now and the vehicles' views changed after `since_version`."""
+        ...
+
+    async def advise_image(
+        self, jpeg: bytes, *, vehicle: str, seq: int, t_capture_ns: int, t_recv_ns: int
+    ) -> Instruction:
+        """Judge one image; raises AtCapacity, or InvalidImage for one that does not decode."""
+        ...
+
+    def refused(self, path: str) -> None:
+        """Count a request refused for a bad token."""
+        ...
+
+
+def create_app(server: ServerView) -> FastAPI:
     app = FastAPI(title="codriver advisor", docs_url=None, redoc_url=None, openapi_url=None)
-    token = server.config.token
+    token = server.token
 
     def authorize(request: Request) -> None:
         if token is None:
@@ -41,22 +78,24 @@ def create_app(server: AdvisorServer) -> FastAPI:
         given = header[7:] if header.lower().startswith("bearer ") else ""
         given = given or request.query_params.get("token", "")
         if not hmac.compare_digest(given.encode(), token.encode()):
-            server.stats.http_unauthorized.inc(path=request.url.path.split("/")[1] or "root")
+            server.refused(request.url.path.split("/")[1] or "root")
             raise HTTPException(401, "a valid bearer token is required")
 
     @app.get("/healthz")
     async def healthz() -> dict[str, Any]:
-        return {"ok": True, "server": server.config.server_id}
+        return {"ok": True, "server": server.server_id}
 
     @app.get("/readyz")
     async def readyz() -> JSONResponse:
-        ready = await server.backend.ready()
-        return JSONResponse({"ready": ready, "backend": server.backend.name}, 200 if ready else 503)
+        ready = await server.ready()
+        backend = server.summary()["backend"]
+        return JSONResponse({"ready": ready, "backend": backend}, 200 if ready else 503)
 
     @app.get("/metrics")
     async def metrics() -> PlainTextResponse:
-        body = render([*server.stats.metrics(), *_gauges(server)])
-        return PlainTextResponse(body, media_type="text/plain; version=0.0.4; charset=utf-8")
+        return PlainTextResponse(
+            server.metrics_text(), media_type="text/plain; version=0.0.4; charset=utf-8"
+        )
 
     @app.get("/v1/status")
     async def status(request: Request) -> dict[str, Any]:
@@ -80,24 +119,22 @@ def create_app(server: AdvisorServer) -> FastAPI:
             raise HTTPException(400, "the body must be a JPEG image")
         if len(body) > MAX_IMAGE_BYTES:
             raise HTTPException(413, f"the image is over {MAX_IMAGE_BYTES} bytes")
-        if not server.scheduler.try_acquire():
+        try:
+            instruction = await server.advise_image(
+                body, vehicle=vehicle, seq=seq, t_capture_ns=t_capture_ns, t_recv_ns=t_recv_ns
+            )
+        except AtCapacity:
             raise HTTPException(
                 503, "the advisor is at its concurrency limit", {"Retry-After": "1"}
-            )
-        try:
-            advice = await server.advise_direct(body)
+            ) from None
         except InvalidImage as err:
-            server.stats.frames_dropped.inc(reason=err.reason)
             raise HTTPException(400, str(err)) from None
-        finally:
-            server.scheduler.release()
-        instruction = server.direct_instruction(vehicle, seq, t_capture_ns, t_recv_ns, advice)
         return instruction.to_map()
 
     @app.get("/v1/vehicles/{vehicle}/frame.jpg")
     async def frame(request: Request, vehicle: str) -> Response:
         authorize(request)
-        jpeg = server.vehicles.frame_jpeg(vehicle)
+        jpeg = server.frame_jpeg(vehicle)
         if jpeg is None:
             raise HTTPException(404, "no frame from that vehicle")
         return Response(jpeg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
@@ -127,15 +164,15 @@ def _static(name: str) -> str:
     return resources.files("advisor_server").joinpath("static", name).read_text("utf-8")
 
 
-async def _event_stream(server: AdvisorServer, request: Request) -> AsyncIterator[str]:
+async def _event_stream(server: ServerView, request: Request) -> AsyncIterator[str]:
     """Server-sent events: the vehicles that changed, at most every EVENT_PERIOD_S."""
     seen_version = 0
     last_sent = time.monotonic()
     while not server.stopping and not await request.is_disconnected():
-        if server.vehicles.version != seen_version:
-            changed = server.vehicles.describe(time.monotonic_ns(), seen_version)
-            seen_version = server.vehicles.version
-            payload = {"vehicles": changed, "summary": _summary(server)}
+        version, changed = server.vehicle_changes(seen_version)
+        if version != seen_version:
+            seen_version = version
+            payload = {"vehicles": changed, "summary": server.summary()}
             yield f"event: update\ndata: {json.dumps(payload, default=_jsonable)}\n\n"
             last_sent = time.monotonic()
         elif time.monotonic() - last_sent > HEARTBEAT_S:
@@ -144,41 +181,7 @@ async def _event_stream(server: AdvisorServer, request: Request) -> AsyncIterato
         await asyncio.sleep(EVENT_PERIOD_S)
 
 
-def _summary(server: AdvisorServer) -> dict[str, Any]:
-    return {
-        "backend": server.backend.name,
-        "model": server.backend.model,
-        "inflight": server.scheduler.active,
-        "dropped": server.stats.frames_dropped.by_label("reason"),
-    }
-
-
 def _jsonable(value: object) -> object:
     if isinstance(value, bytes):
         return None  # images go through /frame.jpg, never inside an event
     raise TypeError(f"cannot send {type(value).__name__} to the dashboard")
-
-
-def _gauges(server: AdvisorServer) -> list[Gauge]:
-    def inflight() -> list[tuple[Labels, float]]:
-        return [((), float(server.scheduler.active))]
-
-    def pending() -> list[tuple[Labels, float]]:
-        return [((), float(server.slots.pending()))]
-
-    def last_seen() -> list[tuple[Labels, float]]:
-        now_ns = time.monotonic_ns()
-        return [
-            ((("vehicle", vehicle),), (now_ns - counts.last_recv_ns) / 1e9)
-            for vehicle, counts in sorted(server.slots.counts().items())
-        ]
-
-    return [
-        Gauge("codriver_advisor_inflight", "Backend requests running now.", inflight),
-        Gauge("codriver_advisor_pending_frames", "Vehicles with a frame waiting.", pending),
-        Gauge(
-            "codriver_advisor_vehicle_last_seen_seconds",
-            "Seconds since each vehicle's last frame.",
-            last_seen,
-        ),
-    ]

@@ -16,6 +16,11 @@ from collections.abc import Awaitable, Callable
 
 from advisor_server.intake import LatestSlots, RawFrame
 
+
+class AtCapacity(Exception):
+    """Every global slot is taken (an HTTP request is told to retry)."""
+
+
 Job = Callable[[RawFrame, int], Awaitable[None]]
 """Judge one frame; the int is how long (ns) it waited for its vehicle's previous request."""
 

@@ -12,6 +12,7 @@ import contextlib
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -21,8 +22,9 @@ from advisor_server.backends.base import WorkerThreads
 from advisor_server.config import ServerConfig
 from advisor_server.imaging import InvalidImage, decode_jpeg
 from advisor_server.intake import LatestSlots, OncePerInterval, RawFrame, frame_callback
+from advisor_server.metrics import Gauge, Labels, render
 from advisor_server.prompts import load_prompt
-from advisor_server.scheduler import Scheduler
+from advisor_server.scheduler import AtCapacity, Scheduler
 from advisor_server.stats import ServerStats
 from advisor_server.vehicles import Vehicles
 from shared import (
@@ -258,38 +260,33 @@ class AdvisorServer:
         self.vehicles.frame_seen(frame)
         request = AdviceRequest(frame.image, rgb, self.prompt, frame.meta)
         t_model_ns = time.monotonic_ns()
+
+        def answer(advice: Advice) -> None:
+            model_ns = time.monotonic_ns() - t_model_ns
+            instruction = self._instruction(
+                frame.vehicle, frame.seq, frame.t_capture_ns, raw, advice
+            )
+            self._publish(instruction)
+            self.vehicles.answered(instruction, model_ns / 1e6)
+            self.stats.record_timing(
+                instruction.t_server_done_ns - raw.t_recv_ns, model_ns, own_wait_ns
+            )
+
+        await self._advise(request, answer)
+
+    async def _advise(self, request: AdviceRequest, answer: Callable[[Advice], None]) -> None:
+        """Hand the backend's answer to `answer` as soon as there is one (after the timeout,
+        a counted nil answer); return once the backend's work has really stopped, so the
+        caller's global slot stays taken until then."""
         task = asyncio.create_task(self.backend.advise(request))
         done, _ = await asyncio.wait({task}, timeout=self.config.timeout_s)
-        model_ns = time.monotonic_ns() - t_model_ns
         if task in done:
-            advice = self._advice_of(task)
-        else:
-            self.stats.backend_errors.inc(reason="timeout")
-            advice = Advice(None, f"no answer within {self.config.timeout_s:g} s", "timeout")
-        instruction = self._instruction(frame.vehicle, frame.seq, frame.t_capture_ns, raw, advice)
-        self._publish(instruction)
-        self.vehicles.answered(instruction, model_ns / 1e6)
-        self.stats.record_timing(
-            instruction.t_server_done_ns - raw.t_recv_ns, model_ns, own_wait_ns
-        )
-        if task not in done:
-            task.cancel()  # the global slot stays taken until the work really stops
-            await asyncio.wait({task})
-
-    async def advise_direct(self, jpeg: bytes) -> Advice:
-        """Judge one image outside zenoh (POST /v1/advise); the caller holds a global slot.
-
-        Raises InvalidImage for an image that does not decode.
-        """
-        rgb = await self._decoders.run(lambda: decode_jpeg(jpeg))
-        task = asyncio.create_task(self.backend.advise(AdviceRequest(jpeg, rgb, self.prompt)))
-        done, _ = await asyncio.wait({task}, timeout=self.config.timeout_s)
-        if task in done:
-            return self._advice_of(task)
+            answer(self._advice_of(task))
+            return
         self.stats.backend_errors.inc(reason="timeout")
+        answer(Advice(None, f"no answer within {self.config.timeout_s:g} s", "timeout"))
         task.cancel()
         await asyncio.wait({task})
-        return Advice(None, f"no answer within {self.config.timeout_s:g} s", "timeout")
 
     def _advice_of(self, task: asyncio.Task[Advice]) -> Advice:
         try:
@@ -335,13 +332,6 @@ class AdvisorServer:
             reasoning=_bounded(reasoning),
         )
 
-    def direct_instruction(
-        self, vehicle: str, seq: int, t_capture_ns: int, t_recv_ns: int, advice: Advice
-    ) -> Instruction:
-        """The Instruction for an HTTP request, timed from `t_recv_ns`."""
-        raw = RawFrame(vehicle, b"", t_recv_ns)
-        return self._instruction(vehicle, seq, t_capture_ns, raw, advice)
-
     def _publish(self, instruction: Instruction) -> None:
         assert self._session is not None
         publisher = self._publishers.get(instruction.vehicle)
@@ -350,7 +340,84 @@ class AdvisorServer:
             self._publishers[instruction.vehicle] = publisher
         publisher.put(encode(instruction))
 
-    # ---- views ------------------------------------------------------------------------------
+    # ---- what the HTTP app sees (http_app.ServerView) -------------------------------------
+
+    @property
+    def server_id(self) -> str:
+        return self.config.server_id
+
+    @property
+    def token(self) -> str | None:
+        return self.config.token
+
+    async def ready(self) -> bool:
+        return await self.backend.ready()
+
+    async def advise_image(
+        self, jpeg: bytes, *, vehicle: str, seq: int, t_capture_ns: int, t_recv_ns: int
+    ) -> Instruction:
+        """Judge one image outside zenoh (POST /v1/advise), in a global slot of its own."""
+        if not self.scheduler.try_acquire():
+            raise AtCapacity()
+        try:
+            try:
+                rgb = await self._decoders.run(lambda: decode_jpeg(jpeg))
+            except InvalidImage as err:
+                self.stats.frames_dropped.inc(reason=err.reason)
+                raise
+            answers: list[Advice] = []
+            await self._advise(AdviceRequest(jpeg, rgb, self.prompt), answers.append)
+        finally:
+            self.scheduler.release()
+        raw = RawFrame(vehicle, b"", t_recv_ns)
+        return self._instruction(vehicle, seq, t_capture_ns, raw, answers[0])
+
+    def refused(self, path: str) -> None:
+        self.stats.http_unauthorized.inc(path=path)
+
+    def frame_jpeg(self, vehicle: str) -> bytes | None:
+        return self.vehicles.frame_jpeg(vehicle)
+
+    def vehicle_changes(self, since_version: int) -> tuple[int, list[dict[str, Any]]]:
+        version = self.vehicles.version
+        if version == since_version:
+            return version, []
+        return version, self.vehicles.describe(time.monotonic_ns(), since_version)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "backend": self.backend.name,
+            "model": self.backend.model,
+            "inflight": self.scheduler.active,
+            "dropped": self.stats.frames_dropped.by_label("reason"),
+        }
+
+    def metrics_text(self) -> str:
+        return render([*self.stats.metrics(), *self._gauges()])
+
+    def _gauges(self) -> list[Gauge]:
+        def inflight() -> list[tuple[Labels, float]]:
+            return [((), float(self.scheduler.active))]
+
+        def pending() -> list[tuple[Labels, float]]:
+            return [((), float(self.slots.pending()))]
+
+        def last_seen() -> list[tuple[Labels, float]]:
+            now_ns = time.monotonic_ns()
+            return [
+                ((("vehicle", vehicle),), (now_ns - counts.last_recv_ns) / 1e9)
+                for vehicle, counts in sorted(self.slots.counts().items())
+            ]
+
+        return [
+            Gauge("codriver_advisor_inflight", "Backend requests running now.", inflight),
+            Gauge("codriver_advisor_pending_frames", "Vehicles with a frame waiting.", pending),
+            Gauge(
+                "codriver_advisor_vehicle_last_seen_seconds",
+                "Seconds since each vehicle's last frame.",
+                last_seen,
+            ),
+        ]
 
     def status(self) -> dict[str, Any]:
         """The /v1/status document."""
