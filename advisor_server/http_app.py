@@ -21,9 +21,8 @@ from typing import Any, Protocol
 from fastapi import FastAPI, HTTPException, Query, Request, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse, StreamingResponse
 
-from advisor_server.imaging import InvalidImage
 from advisor_server.scheduler import AtCapacity
-from shared import MAX_IMAGE_BYTES, Instruction, is_valid_id
+from shared import MAX_IMAGE_BYTES, Instruction, InvalidImage, is_valid_id
 
 EVENT_PERIOD_S = 0.25  # the dashboard's update rate, whatever the frame rate
 HEARTBEAT_S = 10.0

@@ -20,7 +20,6 @@ import zenoh
 from advisor_server.backends import Advice, AdviceRequest, Backend, BackendError, make_backend
 from advisor_server.backends.base import WorkerThreads
 from advisor_server.config import ServerConfig
-from advisor_server.imaging import InvalidImage, decode_jpeg
 from advisor_server.intake import LatestSlots, OncePerInterval, RawFrame, frame_callback
 from advisor_server.metrics import Gauge, Labels, render
 from advisor_server.prompts import load_prompt
@@ -32,8 +31,10 @@ from shared import (
     Command,
     Frame,
     Instruction,
+    InvalidImage,
     ProtocolError,
     decode_as,
+    decode_jpeg,
     encode,
     open_session,
 )

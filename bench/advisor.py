@@ -7,7 +7,7 @@ superseded, frames still pending at the end, and the server's RSS at start and e
 runs in this process (its own numbers are exact); the vehicles run in a spawned process, over
 zenoh on 127.0.0.1. `--json` adds one JSON object as the last line.
 
-    python bench/advisor.py [--duration 30] [--vehicles 50] [--rate-hz 10] [--json]
+    python -m bench.advisor [--duration 30] [--vehicles 50] [--rate-hz 10] [--json]
 """
 
 from __future__ import annotations
@@ -24,10 +24,7 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from advisor_server import Advice, AdviceRequest, AdvisorServer, ServerConfig
-from advisor_server.imaging import encode_jpeg
 from shared import (
     Command,
     Frame,
@@ -36,6 +33,7 @@ from shared import (
     SessionConfig,
     decode_as,
     encode,
+    encode_jpeg,
     open_session,
 )
 
@@ -80,7 +78,7 @@ def rss_mib() -> float:
 def drive(endpoint: str, vehicles: int, rate_hz: float, duration_s: float, out: Any) -> None:
     """The vehicles (in a spawned process): publish frames on schedule, count answers."""
     rng = np.random.default_rng(0)
-    image = encode_jpeg(rng.integers(60, 200, (160, 320, 3), dtype=np.uint8), quality=80)
+    image = encode_jpeg(rng.integers(60, 200, (160, 320, 3), dtype=np.uint8), 80)
     keys = Keys()
     answers = [0]
     config = SessionConfig(mode="client", connect=(endpoint,))

@@ -4,29 +4,24 @@
 (c) HTTP POST of the same JPEG to a FastAPI endpoint served by uvicorn, all on 127.0.0.1.
 Each message is sent after the previous one arrived, so the figures are latency, not throughput.
 
-    python bench/transport.py [--count 2000] [--json]
+    python -m bench.transport [--count 2000] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 
-import cv2
 import httpx
 import numpy as np
 import uvicorn
 import zenoh
 from fastapi import FastAPI, Request
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from bench.report import add_json_flag, emit_json, percentiles_ms, print_table
-from shared import Frame, Keys, SessionConfig, decode_as, encode, open_session
+from shared import Frame, Keys, SessionConfig, decode_as, encode, encode_jpeg, open_session
 from tests.conftest import free_tcp_port, wait_until
 
 TARGET_JPEG_BYTES = 40_000
@@ -41,9 +36,7 @@ def make_jpeg(target_bytes: int = TARGET_JPEG_BYTES) -> bytes:
     image = np.clip(image + rng.normal(0, 12, image.shape), 0, 255).astype(np.uint8)
     best = b""
     for quality in range(95, 5, -5):
-        ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
-        assert ok
-        best = encoded.tobytes()
+        best = encode_jpeg(image, quality)
         if len(best) <= target_bytes:
             break
     return best

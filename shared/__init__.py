@@ -1,5 +1,5 @@
-"""codriver's wire contract: messages, codec, key expressions, commands, zenoh sessions, clocks,
-and the way both sides declare their settings.
+"""codriver's wire contract: messages, codec, the frames' JPEG codec, key expressions, commands,
+zenoh sessions, clocks, and the way both sides declare their settings.
 
 Both sides import only what is listed here; `tests/shared/test_public_api.py` checks that.
 """
@@ -8,6 +8,7 @@ from shared.clock import Clock, ManualClock, MonotonicClock
 from shared.codec import MAX_MESSAGE_BYTES, decode, decode_as, encode
 from shared.commands import Command
 from shared.errors import CodriverError, ConfigError, ProtocolError
+from shared.jpeg import InvalidImage, decode_jpeg, encode_jpeg
 from shared.keys import DEFAULT_PREFIX, Keys, is_valid_id
 from shared.messages import (
     MAX_DIMENSION_PX,
@@ -53,6 +54,7 @@ __all__ = [
     "ControlAction",
     "Frame",
     "Instruction",
+    "InvalidImage",
     "Keys",
     "ManualClock",
     "Message",
@@ -67,7 +69,9 @@ __all__ = [
     "declared",
     "decode",
     "decode_as",
+    "decode_jpeg",
     "encode",
+    "encode_jpeg",
     "given_settings",
     "is_valid_id",
     "open_session",

@@ -13,11 +13,10 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 import zenoh
 
-from shared import Frame, Keys, ProtocolError, Telemetry, encode
+from shared import Frame, InvalidImage, Keys, ProtocolError, Telemetry, encode, encode_jpeg
 
 log = logging.getLogger(__name__)
 
@@ -33,15 +32,6 @@ class FrameJob:
     t_capture_ns: int
     image_rgb: np.ndarray
     meta: dict[str, Any] | None = None
-
-
-def encode_jpeg(image_rgb: np.ndarray, quality: int) -> bytes:
-    ok, buf = cv2.imencode(
-        ".jpg", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
-    )
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    return buf.tobytes()
 
 
 def frame_message(vehicle: str, job: FrameJob, jpeg_quality: int) -> Frame:
@@ -176,7 +166,7 @@ class ZenohLink:
     def _publish_frame(self, job: FrameJob) -> None:
         try:
             frame = frame_message(self.vehicle, job, self.jpeg_quality)
-        except (ValueError, cv2.error) as err:
+        except InvalidImage as err:
             self.encode_failures += 1
             log.warning("frame %d not sent: %s", job.seq, err)
             return

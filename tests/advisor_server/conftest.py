@@ -14,15 +14,14 @@ import zenoh
 
 from advisor_server import AdvisorServer, ServerConfig
 from advisor_server.backends import Advice, AdviceRequest
-from advisor_server.imaging import encode_jpeg
-from shared import Command, Frame, Instruction, Keys, decode_as, encode
+from shared import Command, Frame, Instruction, Keys, decode_as, encode, encode_jpeg
 from tests.conftest import Loopback, wait_until
 
 KEYS = Keys()
 
 
 def jpeg(width: int = 64, height: int = 32, value: int = 128) -> bytes:
-    return encode_jpeg(np.full((height, width, 3), value, dtype=np.uint8))
+    return encode_jpeg(np.full((height, width, 3), value, dtype=np.uint8), 85)
 
 
 JPEG = jpeg()

@@ -120,15 +120,15 @@ def test_tiny_llava_noise_gives_nil(tmp_path: Path, loopback: Loopback, car: Car
     import numpy as np
 
     from advisor_server import AdvisorServer
-    from advisor_server.imaging import encode_jpeg
     from advisor_server.prompts import load_prompt
+    from shared import encode_jpeg
 
     model_dir = build_tiny_llava(tmp_path)
     assert load_prompt("cot", "x")  # the real prompt goes in; its unknown words become <unk>
     config = server_config(loopback, backend="transformers", model_dir=model_dir, timeout_s=60.0)
     with AdvisorServer(config, session=loopback.server) as server:
         assert server.backend.model == "tiny-llava"
-        image = encode_jpeg(np.random.default_rng(0).integers(0, 255, (160, 320, 3), np.uint8))
+        image = encode_jpeg(np.random.default_rng(0).integers(0, 255, (160, 320, 3), np.uint8), 85)
         car.send(Frame(vehicle="car-1", seq=1, t_capture_ns=5, width=320, height=160, image=image))
         (answer,) = car.collect(1, timeout_s=60)
     assert answer.command is None

@@ -32,6 +32,7 @@ from shared import (
     Mode,
     Telemetry,
     encode,
+    encode_jpeg,
 )
 
 ANY_DECODE_REASON = "any_decode_reason"  # random bytes: some codec reason, decided by msgpack
@@ -62,13 +63,8 @@ def shape_reason(payload: bytes) -> str | None:
 
 
 def _jpeg(width: int, height: int, seed: int) -> bytes:
-    import cv2
-
     rng = np.random.default_rng(seed)
-    image = rng.integers(40, 200, (height, width, 3), dtype=np.uint8)
-    ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 80])
-    assert ok
-    return bytes(buffer.tobytes())
+    return encode_jpeg(rng.integers(40, 200, (height, width, 3), dtype=np.uint8), 80)
 
 
 JPEG_W, JPEG_H = 64, 32

@@ -22,16 +22,17 @@ import zenoh
 
 from advisor_server import AdvisorServer, ServerConfig
 from advisor_server.backends import Advice, AdviceRequest
-from advisor_server.imaging import InvalidImage, decode_jpeg
 from shared import (
     MAX_MESSAGE_BYTES,
     Command,
     Frame,
     Instruction,
+    InvalidImage,
     Keys,
     Mode,
     ProtocolError,
     decode_as,
+    decode_jpeg,
 )
 from tests.conftest import Loopback, wait_until
 from tests.reliability.conftest import FastCar

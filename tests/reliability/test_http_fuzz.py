@@ -20,11 +20,10 @@ from hypothesis import strategies as st
 
 from advisor_server import AdvisorServer, ServerConfig
 from advisor_server.http_app import create_app
-from advisor_server.imaging import InvalidImage, decode_jpeg, encode_jpeg
-from shared import SessionConfig, open_session
+from shared import InvalidImage, SessionConfig, decode_jpeg, encode_jpeg, open_session
 from tests.conftest import free_tcp_port
 
-JPEG = encode_jpeg(np.random.default_rng(0).integers(0, 255, (32, 64, 3), dtype=np.uint8))
+JPEG = encode_jpeg(np.random.default_rng(0).integers(0, 255, (32, 64, 3), dtype=np.uint8), 85)
 DOCUMENTED_503 = {"/readyz", "/v1/advise"}
 
 
