@@ -1,13 +1,14 @@
-"""Benchmark the car's control loop: per-tick time split into preprocess / policy / rest, and
-the achieved loop rate, for the default policy.
+"""Benchmark the car's control loop on each policy runtime: per-tick time split into preprocess /
+policy / rest, and the achieved loop rate, for the shipped default policy on PyTorch and the
+same policy exported to ONNX Runtime, in one run.
 
 The loop runs paced in real time, exactly as `codriver-car drive` runs it, with a synthetic
 camera (fresh frames of the policy's camera-profile input size), an actuator that does
 nothing, and a real zenoh link on an isolated session (JPEG encoding and publishing on its
-worker thread, as when driving). If the shipped default checkpoint does not exist yet, a
-freshly initialised policy of the default size stands in, and the output says so.
+worker thread, as when driving). Rounds alternate between the runtimes, so both see the same
+machine load; the ratios compare them within this run.
 
-    python bench/control_loop.py [--ticks 300] [--rate 30] [--threads 1] [--json]
+    python -m bench.control_loop [--ticks 300] [--rounds 2] [--rate 30] [--threads 1] [--json]
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -22,14 +24,17 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.report import add_json_flag, emit_json
+from bench.report import add_json_flag, emit_json, print_table
 from phone_side.car.advisor_link import ZenohLink
 from phone_side.car.cameras import CameraFrame
-from phone_side.car.control_loop import ControlLoop, TickReport
+from phone_side.car.control_loop import ControlLoop, Policy, TickReport
+from phone_side.car.policy.files import DEFAULT_MODEL_PATH
+from phone_side.car.policy.load import load_policy
 from phone_side.car.settings import DriveSettings
+from phone_side.lab.training.export import export_policy
 from shared import Clock, Mode, MonotonicClock, SessionConfig, open_session
+
+PARTS = ("preprocess", "policy", "rest", "tick")
 
 
 class SyntheticCamera:
@@ -58,95 +63,108 @@ class NullActuator:
         pass
 
 
-def load_default_policy(threads: int) -> tuple[Any, str]:
-    from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
-    from phone_side.car.policy.inference import DEFAULT_MODEL_PATH, DrivingPolicy
-    from phone_side.car.policy.model import PolicyNet
-    from phone_side.car.policy.vit import ViTConfig
-
-    if DEFAULT_MODEL_PATH.is_file():
-        return DrivingPolicy.load(None, threads=threads), f"default checkpoint {DEFAULT_MODEL_PATH}"
-    import tempfile
-
-    cfg = ViTConfig()
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "fresh.pt"
-        save_checkpoint(path, Checkpoint(cfg, "sim", PolicyNet(cfg).state_dict()))
-        policy = DrivingPolicy.load(path, threads=threads)
-    return policy, (
-        f"freshly initialised policy of the default size (no {DEFAULT_MODEL_PATH.name} yet; "
-        f"ViT dim {cfg.dim} depth {cfg.depth} heads {cfg.heads})"
-    )
-
-
-def percentile_ms(values_ns: list[int], q: float) -> float:
-    return float(np.percentile(np.asarray(values_ns, dtype=np.float64), q)) / 1e6
-
-
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ticks", type=int, default=300)
-    parser.add_argument("--rate", type=float, default=30.0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (drive's default)")
-    add_json_flag(parser)
-    args = parser.parse_args()
-    logging.basicConfig(level=logging.ERROR)
-
-    policy, policy_note = load_default_policy(args.threads)
-    hw = policy.profile.input_hw or (policy.profile.out_height, policy.profile.out_width)
+def drive(
+    policy: Policy, link: ZenohLink, hw: tuple[int, int], rate: float, ticks: int
+) -> dict[str, Any]:
+    """Ticks of one loop on `policy` after a warm-up: their reports, rate and misses."""
     clock = MonotonicClock()
+    loop = ControlLoop(
+        # Nobody answers here, so allow many frames in flight: frames then flow at the
+        # default advise rate and their encoding competes for the CPU as when driving.
+        # The deadline watchdog is off: a stopped car skips the policy, and we time it.
+        DriveSettings(rate_hz=rate, inflight=64, max_missed_deadlines=0),
+        vehicle="bench",
+        camera=SyntheticCamera(clock, hw),
+        actuator=NullActuator(),
+        policy=policy,
+        clock=clock,
+        link=link,
+    )
+    loop.run(threading.Event(), max_ticks=20)  # warm-up
     reports: list[TickReport] = []
-    with open_session(SessionConfig(mode="peer")) as session, ZenohLink(session, "bench") as link:
-        loop = ControlLoop(
-            # Nobody answers here, so allow many frames in flight: frames then flow at the
-            # default advise rate and their encoding competes for the CPU as when driving.
-            # The deadline watchdog is off: a stopped car skips the policy, and we time it.
-            DriveSettings(rate_hz=args.rate, inflight=64, max_missed_deadlines=0),
-            vehicle="bench",
-            camera=SyntheticCamera(clock, hw),
-            actuator=NullActuator(),
-            policy=policy,
-            clock=clock,
-            link=link,
-        )
-        loop.run(threading.Event(), max_ticks=20)  # warm-up
-        start_s = time.monotonic()
-        loop.run(threading.Event(), max_ticks=args.ticks, on_tick=reports.append)
-        elapsed_s = time.monotonic() - start_s
-        frames_published = link.frames_published
+    start_s = time.monotonic()
+    loop.run(threading.Event(), max_ticks=ticks, on_tick=reports.append)
+    return {
+        "reports": reports,
+        "seconds": time.monotonic() - start_s,
+        "missed": loop.deadlines_missed,
+    }
 
-    parts: dict[str, list[int]] = {"preprocess": [], "policy": [], "rest": [], "tick": []}
+
+def summarize(runs: list[dict[str, Any]], rate: float) -> dict[str, Any]:
+    reports = [report for run in runs for report in run["reports"]]
+    parts: dict[str, list[int]] = {part: [] for part in PARTS}
     for report in reports:
         t = report.times
         parts["preprocess"].append(t.preprocess_ns)
         parts["policy"].append(t.policy_ns)
         parts["rest"].append(t.total_ns - t.preprocess_ns - t.policy_ns)
         parts["tick"].append(t.total_ns)
-    result: dict[str, Any] = {
-        "policy": policy_note,
-        "camera_hw": list(hw),
-        "profile": policy.profile.name,
-        "threads": args.threads,
+    figures: dict[str, Any] = {
         "ticks": len(reports),
-        "target_hz": args.rate,
-        "achieved_hz": round(len(reports) / elapsed_s, 2),
-        "deadlines_missed": loop.deadlines_missed,
-        "frames_published": frames_published,
+        "achieved_hz": round(len(reports) / sum(run["seconds"] for run in runs), 2),
+        "target_hz": rate,
+        "deadlines_missed": sum(run["missed"] for run in runs),
         "stopped_ticks": sum(r.decision.mode is Mode.STOPPED for r in reports),
     }
-    for name, values in parts.items():
-        result[f"{name}_p50_ms"] = round(percentile_ms(values, 50), 3)
-        result[f"{name}_p99_ms"] = round(percentile_ms(values, 99), 3)
+    for part, values_ns in parts.items():
+        values_ms = np.asarray(values_ns, dtype=np.float64) / 1e6
+        figures[f"{part}_p50_ms"] = round(float(np.percentile(values_ms, 50)), 3)
+        figures[f"{part}_p99_ms"] = round(float(np.percentile(values_ms, 99)), 3)
+    return figures
 
-    print(f"policy: {policy_note}")
-    print(f"camera {hw[1]}x{hw[0]} -> profile {policy.profile.name}; torch threads {args.threads}")
-    print(f"{'part':<12}{'p50 ms':>10}{'p99 ms':>10}")
-    for name in parts:
-        print(f"{name:<12}{result[f'{name}_p50_ms']:>10.2f}{result[f'{name}_p99_ms']:>10.2f}")
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ticks", type=int, default=300, help="ticks per runtime")
+    parser.add_argument("--rounds", type=int, default=2, help="alternations of the runtimes")
+    parser.add_argument("--rate", type=float, default=30.0)
+    parser.add_argument("--threads", type=int, default=1, help="policy threads (drive's default)")
+    add_json_flag(parser)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.ERROR)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        onnx_path, parity = export_policy(DEFAULT_MODEL_PATH, "onnx", Path(tmp) / "default.onnx")
+        policies = {
+            "torch": load_policy(DEFAULT_MODEL_PATH, threads=args.threads),
+            "onnx": load_policy(onnx_path, threads=args.threads),
+        }
+    profile = policies["torch"].profile
+    hw = profile.input_hw or (profile.out_height, profile.out_width)
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in policies}
+    per_round = max(1, args.ticks // args.rounds)
+    with open_session(SessionConfig(mode="peer")) as session, ZenohLink(session, "bench") as link:
+        for _ in range(args.rounds):
+            for name, policy in policies.items():
+                runs[name].append(drive(policy, link, hw, args.rate, per_round))
+        frames_published = link.frames_published
+    result: dict[str, Any] = {
+        "policy": str(DEFAULT_MODEL_PATH.name),
+        "onnx_parity_max_abs_diff": parity,
+        "camera_hw": list(hw),
+        "profile": profile.name,
+        "threads": args.threads,
+        "frames_published": frames_published,
+        "runtimes": {name: summarize(runs[name], args.rate) for name in policies},
+    }
+    torch_figures, onnx_figures = result["runtimes"]["torch"], result["runtimes"]["onnx"]
+    for part in ("policy", "tick"):
+        ratio = onnx_figures[f"{part}_p50_ms"] / torch_figures[f"{part}_p50_ms"]
+        result[f"onnx_over_torch_{part}_p50"] = round(ratio, 3)
+
+    print(f"policy: {DEFAULT_MODEL_PATH} (and its ONNX export, parity {parity:.2g})")
+    print(f"camera {hw[1]}x{hw[0]} -> profile {profile.name}; {args.threads} policy thread(s)")
+    rows = [
+        [name, *(figures[f"{part}_{q}_ms"] for part in PARTS for q in ("p50", "p99")),
+         figures["achieved_hz"], figures["deadlines_missed"]]
+        for name, figures in result["runtimes"].items()
+    ]  # fmt: skip
+    header = ["runtime", *(f"{part} {q}" for part in PARTS for q in ("p50", "p99")), "Hz", "late"]
+    print_table(f"tick times, ms ({per_round * args.rounds} ticks per runtime)", header, rows)
     print(
-        f"loop rate: {result['achieved_hz']:.1f} Hz achieved of {args.rate:g} Hz target; "
-        f"{result['deadlines_missed']} deadlines missed in {len(reports)} ticks; "
-        f"{frames_published} frames published; {result['stopped_ticks']} ticks stopped"
+        f"ONNX / torch, p50: policy {result['onnx_over_torch_policy_p50']:.2f}, "
+        f"tick {result['onnx_over_torch_tick_p50']:.2f}; {frames_published} frames published"
     )
     emit_json(args, result)
     return 0

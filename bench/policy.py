@@ -1,7 +1,7 @@
 """Policy figures: forward latency per backbone size at 320x160 and training throughput.
 
-    python bench/policy.py                 # readable table
-    python bench/policy.py --json          # ... and one JSON object as the last line
+    python -m bench.policy                 # readable table
+    python -m bench.policy --json          # ... and one JSON object as the last line
 
 Latency: batch 1, `--threads` torch threads (2 by default, as on the car), inference mode,
 p50/p99 over `--iters` calls after warm-up. Training: samples/s of forward + backward + AdamW
@@ -13,13 +13,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import add_json_flag, emit_json
 from phone_side.car.policy.model import PolicyNet

@@ -1,7 +1,7 @@
 """Simulator speed: steps per second (kinematics + contact check + 320x160 TinyRenderer frame)
 on one core, and the time to collect a training dataset (60 routes of S010 + empty by default).
 
-    python bench/sim.py [--steps 600] [--routes 60] [--json]
+    python -m bench.sim [--steps 600] [--routes 60] [--json]
 
 With --json the last line of output is one JSON object with every figure.
 """
@@ -14,8 +14,6 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import add_json_flag, emit_json
 from phone_side.lab.sim.collect import collect

@@ -11,7 +11,7 @@ when the loop reads the answer) p50/p99, frames dropped as superseded, errors, a
 the server and of the car process at start (after warm-up), middle and end. Targets: RSS
 growth after warm-up < 20 MB, answer age p99 < 2x backend latency, no errors.
 
-    python bench/soak.py [--cars 50] [--duration 600] [--backend-s 0.5] [--json]
+    python -m bench.soak [--cars 50] [--duration 600] [--backend-s 0.5] [--json]
 """
 
 from __future__ import annotations
@@ -28,8 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from advisor_server import Advice, AdviceRequest, AdvisorServer, ServerConfig
 from bench.report import add_json_flag, emit_json, percentiles_ms, print_table

@@ -1,13 +1,13 @@
 """How often the vision backend agrees with the simulator's oracle.
 
 Drives the expert (following the oracle) through each scenario, samples frames, JPEG-encodes
-them as the car would, and runs the vision analysis. Frames are scored in two groups:
-`decide` (the next blocking group's near edge is 0.3-3.0 m ahead: LEFT or RIGHT matters) and
-`middle` (no blocking group within the oracle's look-ahead). `--lighting dim,backlight` runs
-the same drives under other lighting presets too (rows per preset). `--json` adds one JSON
-line; it also reports the analysis time per frame.
+them as the car would, and runs the vision analysis. Frames are scored in two groups
+(phone_side.lab.sim.labelled): `decide` (the next blocking group's near edge is 0.3-3.0 m
+ahead: LEFT or RIGHT matters) and `middle` (no blocking group within the oracle's look-ahead).
+`--lighting dim,backlight` runs the same drives under other lighting presets too (rows per
+preset). `--json` adds one JSON line; it also reports the analysis time per frame.
 
-    python bench/vision_agreement.py [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
+    python -m bench.vision_agreement [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
                                      [--lighting normal,dim,backlight]
 """
 
@@ -15,52 +15,13 @@ from __future__ import annotations
 
 import argparse
 import collections
-import math
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from advisor_server.freespace import analyse
-from advisor_server.imaging import decode_jpeg, encode_jpeg
 from bench.report import add_json_flag, emit_json
-from phone_side.lab.sim import oracle as sim_oracle
-from phone_side.lab.sim.expert import Expert
-from phone_side.lab.sim.hallway_sim import HallwaySim
-from phone_side.lab.sim.scenario import load_scenario
-
-DECIDE_M = (0.3, 3.0)
-
-
-def samples(scenario: str, seed: int, every: int, lighting: str | None = None) -> Any:
-    """(category, oracle command, RGB as the server decodes it) along one expert drive."""
-    with HallwaySim(
-        load_scenario(scenario), seed=seed, width=320, height=160, lighting=lighting
-    ) as sim:
-        sim.reset()
-        expert = Expert(sim, "oracle")
-        step = 0
-        while True:
-            steering, throttle, _ = expert.act()
-            result = sim.step(steering, throttle)
-            step += 1
-            if result.done:
-                return
-            if step % every:
-                continue
-            x_m = sim.pose[0]
-            group = sim_oracle.next_group(sim.groups, x_m, sim.car)
-            ahead_m = math.nan if group is None else group.x_min_m - (x_m + sim.car.half_length_m)
-            if group is None:
-                category = "middle"
-            elif DECIDE_M[0] <= ahead_m <= DECIDE_M[1]:
-                category = "decide"
-            else:
-                continue
-            rgb = decode_jpeg(encode_jpeg(result.image, quality=85))
-            yield category, sim.oracle_command(), rgb
+from phone_side.lab.sim.labelled import oracle_frames
 
 
 def measure(
@@ -71,7 +32,8 @@ def measure(
     for lighting in lightings:
         for scenario in scenarios:
             for seed in range(seeds):
-                for category, truth, rgb in samples(scenario, seed, every, lighting):
+                for frame in oracle_frames(scenario, seed, every, lighting):
+                    category, truth, rgb = frame.category, frame.command, frame.rgb
                     start = time.perf_counter()
                     command = analyse(rgb).command
                     seconds += time.perf_counter() - start

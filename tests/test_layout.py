@@ -101,3 +101,20 @@ def test_there_are_no_import_circles() -> None:
 def test_the_graph_sees_the_imports_it_checks() -> None:
     assert "advisor_server.http_app" in GRAPH["advisor_server.service"]
     assert "phone_side.car.settings" in GRAPH["phone_side.lab.evaluation.settings"]
+
+
+def test_tests_do_not_import_benchmarks_and_benchmarks_do_not_patch_the_path() -> None:
+    for path in (REPO / "tests").rglob("*.py"):
+        assert not any(name.split(".")[0] == "bench" for name in _all_imports(path)), path
+    for path in (REPO / "bench").glob("*.py"):
+        assert "sys.path" not in path.read_text(), f"{path}: run it as python -m bench.<name>"
+
+
+def _all_imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.add(node.module)
+    return names

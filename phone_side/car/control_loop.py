@@ -53,7 +53,7 @@ class Action(Protocol):
 
 
 class Policy(Protocol):
-    """What the loop needs of a policy (phone_side.policy.DrivingPolicy, teleop, fakes)."""
+    """What the loop needs of a policy (DrivingPolicy, OnnxPolicy, teleop, fakes)."""
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None) -> Action: ...
 

@@ -142,9 +142,9 @@ class StatusLog:
 
 
 def load_policy(settings: DriveSettings) -> Policy:
-    from phone_side.car.policy.inference import DrivingPolicy
+    from phone_side.car.policy.load import load_policy as load
 
-    return DrivingPolicy.load(settings.policy, threads=settings.threads)
+    return load(settings.policy, threads=settings.threads)
 
 
 def run(args: argparse.Namespace) -> int:

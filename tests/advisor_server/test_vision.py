@@ -1,6 +1,6 @@
 """The vision backend on simulator frames: it always answers or says why, the same frame gets
 the same answer, and (the issue's target) it agrees with the oracle on >= 95 % of the frames
-where a decision matters. The full figure: `python bench/vision_agreement.py`."""
+where a decision matters. The full figure: `python -m bench.vision_agreement`."""
 
 from __future__ import annotations
 
@@ -12,20 +12,20 @@ import pytest
 from advisor_server.backends import AdviceRequest
 from advisor_server.backends.vision import VisionBackend
 from advisor_server.freespace import analyse
-from advisor_server.imaging import decode_jpeg, encode_jpeg
-from shared import Command
+from shared import Command, decode_jpeg, encode_jpeg
 
 pytest.importorskip("pybullet")
 
 
 @pytest.fixture(scope="module")
 def sim_frames() -> list[tuple[str, object, np.ndarray]]:
-    from bench.vision_agreement import samples
+    from phone_side.lab.sim.labelled import oracle_frames
 
-    frames = []
-    for scenario in ("S110", "S011", "zigzag"):
-        frames.extend(samples(scenario, seed=0, every=8))
-    return frames
+    return [
+        (frame.category, frame.command, frame.rgb)
+        for scenario in ("S110", "S011", "zigzag")
+        for frame in oracle_frames(scenario, seed=0, every=8)
+    ]
 
 
 def test_answers_are_commands_or_reasons_and_deterministic(sim_frames: list) -> None:
@@ -42,7 +42,7 @@ def test_backend_wraps_the_analysis(sim_frames: list) -> None:
     async def ask() -> object:
         backend = VisionBackend(workers=1)
         try:
-            jpeg = encode_jpeg(rgb)
+            jpeg = encode_jpeg(rgb, 85)
             return await backend.advise(AdviceRequest(jpeg, decode_jpeg(jpeg), "unused"))
         finally:
             await backend.close()

@@ -23,16 +23,12 @@ from typing import Any
 import torch
 
 from phone_side.car.camera_profiles import get_profile
+from phone_side.car.policy.files import CheckpointError
 from phone_side.car.policy.model import PolicyNet
 from phone_side.car.policy.vit import ViTConfig
-from shared import CodriverError
 
 FORMAT_NAME = "codriver-policy"
 FORMAT_VERSION = 1
-
-
-class CheckpointError(CodriverError):
-    """A policy checkpoint is missing, corrupt, or does not fit the model; names the file."""
 
 
 @dataclass

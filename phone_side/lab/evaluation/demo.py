@@ -90,7 +90,7 @@ def _drive(
 ) -> tuple[Recording, Outcome | None]:
     from phone_side.car.advisor_link import ZenohLink
     from phone_side.car.control_loop import ControlLoop
-    from phone_side.car.policy.inference import DrivingPolicy
+    from phone_side.car.policy.load import load_policy
     from phone_side.lab.evaluation.trial import wait_for
     from phone_side.lab.sim.hallway_sim import HallwaySim
     from phone_side.lab.sim.platform import SimPlatform
@@ -99,7 +99,7 @@ def _drive(
 
     clock = MonotonicClock()
     scenario = load_scenario(args.scenario)
-    policy = DrivingPolicy.load(settings.policy, threads=settings.threads)
+    policy = load_policy(settings.policy, threads=settings.threads)
     session_config = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
     with (
         open_session(session_config) as session,

@@ -9,7 +9,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from phone_side.car.policy.inference import DEFAULT_MODEL_PATH
+from phone_side.car.policy.files import DEFAULT_MODEL_PATH
 from phone_side.lab.evaluation.stats import TrialResult
 from phone_side.lab.evaluation.suite import Batch
 from phone_side.lab.sim.scenario import scenario_path

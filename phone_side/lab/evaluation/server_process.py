@@ -103,9 +103,6 @@ class ServerProcess:
         if self._reader is not None:
             self._reader.join(timeout_s)
 
-    def output_tail(self) -> list[str]:
-        return list(self._tail)
-
     def __enter__(self) -> ServerProcess:
         return self.start()
 

@@ -33,7 +33,7 @@ class Driver:
         session: zenoh.Session | None = None,
         connect_timeout_s: float = 15.0,
     ) -> None:
-        from phone_side.car.policy.inference import DrivingPolicy
+        from phone_side.car.policy.load import load_policy
         from phone_side.lab.sim.hallway_sim import HallwaySim
         from phone_side.lab.sim.scenario import load_scenario
 
@@ -67,7 +67,7 @@ class Driver:
             vehicle=vehicle,
             camera=self.platform.camera,
             actuator=self.platform.actuator,
-            policy=DrivingPolicy.load(driving.policy, threads=driving.threads),
+            policy=load_policy(driving.policy, threads=driving.threads),
             clock=self.clock,
             link=self.link,
             stepped=True,

@@ -14,8 +14,10 @@ from typing import Literal
 import numpy as np
 import torch
 
+from phone_side.car.camera_profiles import get_profile
 from phone_side.car.policy.checkpoint import load_checkpoint
 from phone_side.car.policy.model import ExportedPolicy
+from phone_side.car.policy.onnx_inference import PROFILE_KEY, ROWS, ROWS_KEY, OnnxPolicy
 
 ExportFormat = Literal["torchscript", "onnx"]
 _SUFFIX = {"torchscript": ".ts", "onnx": ".onnx"}
@@ -31,13 +33,14 @@ def _run_exported(path: Path, fmt: ExportFormat, images: torch.Tensor) -> list[n
         module = torch.jit.load(str(path))
         with torch.inference_mode():
             return [t.numpy() for t in module(images)]
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    # Opened as the car opens it, so the check covers the metadata too.
+    session = OnnxPolicy.load(path).session
     return list(session.run(["V", "p"], {"image": images.numpy()}))
 
 
-def _write(wrapper: ExportedPolicy, example: torch.Tensor, fmt: ExportFormat, path: Path) -> None:
+def _write(
+    wrapper: ExportedPolicy, example: torch.Tensor, fmt: ExportFormat, path: Path, profile: str
+) -> None:
     if fmt == "torchscript":
         with torch.no_grad():
             torch.jit.trace(wrapper, example).save(str(path))
@@ -52,6 +55,19 @@ def _write(wrapper: ExportedPolicy, example: torch.Tensor, fmt: ExportFormat, pa
         opset_version=17,
         dynamo=False,  # the torch.export-based exporter needs onnxscript, not a dependency here
     )
+    _name_profile(path, profile)
+
+
+def _name_profile(path: Path, profile: str) -> None:
+    """Write the camera profile and the rows of V into the ONNX file's metadata, so the car's
+    OnnxPolicy needs nothing but the file."""
+    import onnx
+
+    model = onnx.load(str(path))
+    for key, value in ((PROFILE_KEY, profile), (ROWS_KEY, ROWS)):
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(model, str(path))
 
 
 def export_policy(
@@ -63,7 +79,9 @@ def export_policy(
         raise ValueError(f"format must be torchscript or onnx, got {fmt!r}")
     ckpt = load_checkpoint(model_path)
     wrapper = ExportedPolicy(ckpt.build()).train(False)
-    h, w = ckpt.model_config.image_hw
+    # Traced at the size the camera profile gives, which is what either runtime is fed.
+    profile = get_profile(ckpt.camera_profile)
+    h, w = profile.out_height, profile.out_width
     images = _probe_images(h, w)
     out_path = Path(out) if out is not None else Path(model_path).with_suffix(_SUFFIX[fmt])
     with torch.inference_mode():
@@ -74,7 +92,7 @@ def export_policy(
         # warn that they are deprecated upstream (see docs/policy.md).
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         warnings.simplefilter("ignore", DeprecationWarning)
-        _write(wrapper, images[:1], fmt, out_path)
+        _write(wrapper, images[:1], fmt, out_path, ckpt.camera_profile)
     got = _run_exported(out_path, fmt, images)
     max_abs_diff = max(float(np.abs(a - b).max()) for a, b in zip(expected, got, strict=True))
     sidecar = {

@@ -179,10 +179,6 @@ def evaluate(net: PolicyNet, s: Samples, k: float, batch_size: int) -> dict[str,
     return metrics
 
 
-def _fmt(metrics: dict[str, float]) -> str:
-    return json.dumps({k: round(v, 5) for k, v in metrics.items()})
-
-
 def build_net(cfg: TrainConfig) -> PolicyNet:
     vit_cfg = SIZES[cfg.size]
     if cfg.pretrained is None:

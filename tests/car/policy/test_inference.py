@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from phone_side.car.camera_profiles import PROFILES
-from phone_side.car.policy.checkpoint import Checkpoint, CheckpointError, save_checkpoint
+from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
+from phone_side.car.policy.files import CheckpointError
 from phone_side.car.policy.inference import DrivingPolicy
 from phone_side.car.policy.model import PolicyNet
 from shared import Command
@@ -15,7 +16,7 @@ from tests.policy_fixtures import TINY
 
 @pytest.fixture
 def policy(tiny_net: PolicyNet) -> DrivingPolicy:
-    return DrivingPolicy(tiny_net, PROFILES["sim"], threads=1)
+    return DrivingPolicy(tiny_net, PROFILES["sim"])
 
 
 def _frame(seed: int = 0) -> np.ndarray:
@@ -40,7 +41,7 @@ def test_argmax_without_instruction(policy: DrivingPolicy) -> None:
 
 def test_sampling_is_seeded(tiny_net: PolicyNet) -> None:
     def run(seed: int) -> list[Command]:
-        p = DrivingPolicy(tiny_net, PROFILES["sim"], threads=1, choose="sample", seed=seed)
+        p = DrivingPolicy(tiny_net, PROFILES["sim"], choose="sample", seed=seed)
         return [p.act(_frame(i % 3)).command for i in range(30)]
 
     assert run(7) == run(7)
@@ -50,7 +51,7 @@ def test_sampling_is_seeded(tiny_net: PolicyNet) -> None:
 def test_checkpoint_profile_is_applied(tmp_path: Path, tiny_net: PolicyNet) -> None:
     path = tmp_path / "m.pt"
     save_checkpoint(path, Checkpoint(TINY, "iphone", tiny_net.state_dict()))
-    policy = DrivingPolicy.load(path, threads=1)
+    policy = DrivingPolicy.load(path)
     raw = np.zeros((480, 640, 3), np.uint8)
     out = policy.act(raw, Command.RIGHT)
     assert out.command is Command.RIGHT
@@ -59,8 +60,8 @@ def test_checkpoint_profile_is_applied(tmp_path: Path, tiny_net: PolicyNet) -> N
 
 
 def test_missing_default_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    import phone_side.car.policy.inference as inference
+    import phone_side.car.policy.load as load
 
-    monkeypatch.setattr(inference, "DEFAULT_MODEL_PATH", tmp_path / "default.pt")
+    monkeypatch.setattr(load, "DEFAULT_MODEL_PATH", tmp_path / "default.pt")
     with pytest.raises(CheckpointError, match="codriver-car train"):
-        DrivingPolicy.load()
+        load.load_policy(None)

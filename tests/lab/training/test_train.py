@@ -39,7 +39,7 @@ def test_train_writes_a_usable_checkpoint(dataset_dir: Path, tmp_path: Path) -> 
     assert ckpt.camera_profile == "sim" and ckpt.train["k"] == 0.5
     assert len(ckpt.train["val_routes"]) == 3 and ckpt.metrics["epoch"] == 2
     frame = read_image_rgb(load_dataset(dataset_dir).routes[0].frames[0].image_path)
-    assert -1 <= DrivingPolicy.load(out, threads=1).act(frame).steering <= 1
+    assert -1 <= DrivingPolicy.load(out).act(frame).steering <= 1
 
 
 def test_resume_after_interruption(

@@ -1,0 +1,98 @@
+"""The policy on ONNX Runtime, for a car without torch: an exported `.onnx` file (`codriver-car
+export MODEL --format onnx`) with the same camera profile and outputs as its checkpoint.
+
+The export takes (B, H, W, 3) uint8 frames already through the camera profile as `image` and
+gives `V` (B, 3, 2) and `p` (B, 3); its metadata names the profile (`codriver.camera_profile`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from phone_side.car.camera_profiles import CameraProfile, get_profile
+from phone_side.car.policy.files import CheckpointError
+from phone_side.car.policy.output import Chooser, ChooseRule, PolicyOutput
+from shared import Command
+
+PROFILE_KEY = "codriver.camera_profile"
+ROWS_KEY = "codriver.rows"
+ROWS = "LEFT,MIDDLE,RIGHT"
+
+
+class OnnxPolicy:
+    """An exported policy on ONNX Runtime's CPU provider; `threads` are this session's own."""
+
+    def __init__(
+        self,
+        session: Any,  # onnxruntime.InferenceSession
+        profile: CameraProfile,
+        *,
+        choose: ChooseRule = "argmax",
+        seed: int | None = None,
+    ) -> None:
+        self.session = session
+        self.profile = profile
+        self.chooser = Chooser(choose, seed)
+
+    @classmethod
+    def load(
+        cls,
+        path: str | Path,
+        *,
+        threads: int = 1,
+        choose: ChooseRule = "argmax",
+        seed: int | None = None,
+    ) -> OnnxPolicy:
+        """Open an export; CheckpointError naming the file if it is missing, corrupt, or not
+        a codriver policy."""
+        import onnxruntime as ort
+
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"policy file not found: {path}")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        try:
+            session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime raises its own types for a damaged file
+            raise CheckpointError(f"corrupt ONNX policy {path}: {err}") from None
+        meta = session.get_modelmeta().custom_metadata_map
+        if PROFILE_KEY not in meta:
+            raise CheckpointError(
+                f"{path} names no camera profile ({PROFILE_KEY}); export it with "
+                "`codriver-car export MODEL --format onnx`"
+            )
+        if meta.get(ROWS_KEY, ROWS) != ROWS:
+            raise CheckpointError(f"{path}: rows {meta[ROWS_KEY]!r}, expected {ROWS}")
+        inputs = [(i.name, i.type) for i in session.get_inputs()]
+        outputs = [o.name for o in session.get_outputs()]
+        if inputs != [("image", "tensor(uint8)")] or outputs != ["V", "p"]:
+            raise CheckpointError(f"{path}: inputs {inputs} and outputs {outputs} are not a policy")
+        try:
+            profile = get_profile(meta[PROFILE_KEY])
+        except ValueError as err:
+            raise CheckpointError(f"{path}: {err}") from None
+        shape = list(session.get_inputs()[0].shape)[1:]
+        if shape != [profile.out_height, profile.out_width, 3]:
+            raise CheckpointError(
+                f"{path} takes {shape} images, but profile {profile.name} gives "
+                f"{[profile.out_height, profile.out_width, 3]}"
+            )
+        return cls(session, profile, choose=choose, seed=seed)
+
+    def preprocess(self, image_rgb: np.ndarray) -> np.ndarray:
+        """Camera frame (H, W, 3) uint8 RGB -> the network's (160, 320, 3) uint8 input."""
+        return self.profile.apply(image_rgb)
+
+    def act_preprocessed(
+        self, input_rgb: np.ndarray, instruction: Command | None = None
+    ) -> PolicyOutput:
+        V, p = self.session.run(["V", "p"], {"image": input_rgb[np.newaxis]})
+        return self.chooser.output(V[0], p[0], instruction)
+
+    def act(self, image_rgb: np.ndarray, instruction: Command | None = None) -> PolicyOutput:
+        return self.act_preprocessed(self.preprocess(image_rgb), instruction)

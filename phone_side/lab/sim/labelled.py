@@ -1,0 +1,63 @@
+"""Frames the oracle labels along an expert drive: what an advisor is judged against in
+simulation (`bench/vision_agreement.py`, the vision backend's tests).
+
+A frame is kept in one of two categories: `decide` (the next blocking group's near edge is
+0.3-3.0 m ahead, so LEFT or RIGHT matters) and `middle` (no blocking group within the oracle's
+look-ahead); frames in between are skipped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from phone_side.lab.sim import oracle
+from phone_side.lab.sim.expert import Expert
+from phone_side.lab.sim.hallway_sim import HallwaySim
+from phone_side.lab.sim.scenario import load_scenario
+from shared import Command, decode_jpeg, encode_jpeg
+
+DECIDE_M = (0.3, 3.0)
+
+
+@dataclass(frozen=True)
+class LabelledFrame:
+    category: str  # decide | middle
+    command: Command  # the oracle's
+    rgb: np.ndarray  # (160, 320, 3) uint8, as the server decodes it after the wire's JPEG
+
+
+def oracle_frames(
+    scenario: str,
+    seed: int,
+    every: int,
+    lighting: str | None = None,
+    jpeg_quality: int = 85,
+) -> Iterator[LabelledFrame]:
+    """Every `every`-th control step of the oracle expert's drive through `scenario`."""
+    with HallwaySim(
+        load_scenario(scenario), seed=seed, width=320, height=160, lighting=lighting
+    ) as sim:
+        sim.reset()
+        expert = Expert(sim, "oracle")
+        step = 0
+        while True:
+            steering, throttle, _ = expert.act()
+            result = sim.step(steering, throttle)
+            step += 1
+            if result.done:
+                return
+            if step % every:
+                continue
+            x_m = sim.pose[0]
+            group = oracle.next_group(sim.groups, x_m, sim.car)
+            if group is None:
+                category = "middle"
+            elif DECIDE_M[0] <= group.x_min_m - (x_m + sim.car.half_length_m) <= DECIDE_M[1]:
+                category = "decide"
+            else:
+                continue
+            rgb = decode_jpeg(encode_jpeg(result.image, jpeg_quality))
+            yield LabelledFrame(category, sim.oracle_command(), rgb)

@@ -1,0 +1,95 @@
+"""The policy on ONNX Runtime: the same actions as on PyTorch, the same camera profile, and a
+clear error for a file that is not a codriver export."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from phone_side.car.control_loop import ControlLoop
+from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
+from phone_side.car.policy.files import CheckpointError
+from phone_side.car.policy.inference import DrivingPolicy
+from phone_side.car.policy.load import load_policy
+from phone_side.car.policy.model import PolicyNet
+from phone_side.car.policy.onnx_inference import OnnxPolicy
+from phone_side.car.policy.vit import ViTConfig
+from phone_side.car.settings import DriveSettings
+from phone_side.lab.training.export import export_policy
+from shared import Command, ManualClock, Mode
+from tests.car.helpers import VEHICLE, FakeCamera, RecordingActuator
+
+pytest.importorskip("onnxruntime")
+
+# The exported graph is traced at the policy's input size, 160x320, as the profiles give it.
+SMALL = ViTConfig(dim=32, depth=1, heads=2, patch=16, image_hw=(160, 320))
+
+
+def _export(tmp_path: Path, profile: str) -> tuple[Path, Path]:
+    torch.manual_seed(0)
+    net = PolicyNet(SMALL)
+    for head in (net.action_head, net.class_head):
+        torch.nn.init.normal_(head.weight, std=0.5)
+    checkpoint = tmp_path / f"{profile}.pt"
+    save_checkpoint(checkpoint, Checkpoint(SMALL, profile, net.state_dict()))
+    exported, diff = export_policy(checkpoint, "onnx")
+    assert diff <= 1e-4
+    return checkpoint, exported
+
+
+def _frames(hw: tuple[int, int], n: int = 4) -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    return [rng.integers(0, 256, (*hw, 3), np.uint8) for _ in range(n)]
+
+
+@pytest.mark.parametrize(("profile", "camera_hw"), [("sim", (160, 320)), ("iphone", (480, 640))])
+def test_same_actions_as_pytorch(tmp_path: Path, profile: str, camera_hw: tuple[int, int]) -> None:
+    checkpoint, exported = _export(tmp_path, profile)
+    torch_policy = DrivingPolicy.load(checkpoint)
+    onnx_policy = load_policy(exported)
+    assert isinstance(onnx_policy, OnnxPolicy) and onnx_policy.profile.name == profile
+    for frame in _frames(camera_hw):
+        for instruction in (None, *Command):
+            a, b = torch_policy.act(frame, instruction), onnx_policy.act(frame, instruction)
+            assert a.command is b.command
+            assert np.allclose(a.values, b.values, atol=1e-4)
+            assert np.allclose(a.probs, b.probs, atol=1e-4)
+    with pytest.raises(ValueError, match=profile):  # a frame the camera profile refuses
+        onnx_policy.act(np.zeros((100, 100, 3), np.uint8))
+
+
+def test_the_control_loop_drives_on_it(tmp_path: Path) -> None:
+    _, exported = _export(tmp_path, "sim")
+    clock = ManualClock(1_000_000_000)
+    camera, actuator = FakeCamera(clock, (160, 320)), RecordingActuator()
+    loop = ControlLoop(
+        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=actuator,
+        policy=load_policy(exported), clock=clock,
+    )  # fmt: skip
+    for _ in range(3):
+        camera.capture()
+        report = loop.tick()
+        clock.advance_s(1 / 30)
+    assert report.decision.mode is Mode.FALLBACK and report.times.policy_ns > 0
+    assert len(actuator.applied) == 3
+
+
+def test_files_that_are_not_an_export_are_named(tmp_path: Path) -> None:
+    with pytest.raises(CheckpointError, match="not found"):
+        load_policy(tmp_path / "missing.onnx")
+    corrupt = tmp_path / "corrupt.onnx"
+    corrupt.write_bytes(b"not a model")
+    with pytest.raises(CheckpointError, match="corrupt ONNX policy"):
+        load_policy(corrupt)
+    _, exported = _export(tmp_path, "sim")
+    import onnx
+
+    bare = onnx.load(str(exported))
+    del bare.metadata_props[:]
+    unnamed = tmp_path / "unnamed.onnx"
+    onnx.save(bare, str(unnamed))
+    with pytest.raises(CheckpointError, match="names no camera profile"):
+        load_policy(unnamed)
