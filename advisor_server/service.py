@@ -37,6 +37,7 @@ from shared import (
     decode_jpeg,
     encode,
     open_session,
+    undeclare,
 )
 
 log = logging.getLogger(__name__)
@@ -183,7 +184,7 @@ class AdvisorServer:
 
     def _undeclare_publishers(self) -> None:
         for publisher in self._publishers.values():
-            publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks types
+            undeclare(publisher)
         self._publishers.clear()
 
     async def _start_http(self) -> asyncio.Task[None]:
@@ -223,7 +224,7 @@ class AdvisorServer:
             for vehicle in idle:
                 publisher = self._publishers.pop(vehicle, None)
                 if publisher is not None:
-                    publisher.undeclare()  # type: ignore[no-untyped-call]
+                    undeclare(publisher)
 
     # ---- intake -----------------------------------------------------------------------------
 

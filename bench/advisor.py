@@ -34,7 +34,9 @@ from shared import (
     decode_as,
     encode,
     encode_jpeg,
+    has_subscribers,
     open_session,
+    undeclare,
 )
 
 
@@ -94,7 +96,7 @@ def drive(endpoint: str, vehicles: int, rate_hz: float, duration_s: float, out: 
         names = [f"car-{i:03d}" for i in range(vehicles)]
         publishers = [session.declare_publisher(keys.frame(name)) for name in names]
         deadline = time.monotonic() + 10
-        while not all(p.matching_status.matching for p in publishers):
+        while not all(has_subscribers(p) for p in publishers):
             if time.monotonic() > deadline:
                 raise TimeoutError("the server did not match the publishers")
             time.sleep(0.01)
@@ -115,9 +117,7 @@ def drive(endpoint: str, vehicles: int, rate_hz: float, duration_s: float, out: 
                 sent += 1
             tick += 1
         time.sleep(1.5)  # the last answers (a 1 s model) come home
-        sub.undeclare()
-        for publisher in publishers:
-            publisher.undeclare()
+        undeclare(sub, *publishers)
     out.put({"sent": sent, "answers": answers[0], "image_bytes": len(image)})
 
 

@@ -56,7 +56,8 @@ def main() -> int:
     add_json_flag(parser)
     args = parser.parse_args()
 
-    figures: dict[str, object] = {"step": {}}
+    steps: dict[str, dict[str, float]] = {}
+    figures: dict[str, object] = {"step": steps}
     print(
         f"{'scenario':18s} {'size':>8s} {'steps/s':>8s} {'per cpu-s':>9s} {'p50 ms':>7s} "
         f"{'p95 ms':>7s}"
@@ -64,7 +65,7 @@ def main() -> int:
     for scenario in SCENARIOS:
         for width, height in ((320, 160), (160, 80)):
             r = step_rate(scenario, args.steps, width, height)
-            figures["step"][f"{scenario}@{width}x{height}"] = r  # type: ignore[index]
+            steps[f"{scenario}@{width}x{height}"] = r
             print(
                 f"{scenario:18s} {width:>4d}x{height:<3d} {r['steps_per_s']:8.1f} "
                 f"{r['steps_per_cpu_s']:9.1f} {r['p50_ms']:7.2f} {r['p95_ms']:7.2f}"

@@ -31,7 +31,7 @@ import numpy as np
 
 from advisor_server import Advice, AdviceRequest, AdvisorServer, ServerConfig
 from bench.report import add_json_flag, emit_json, percentiles_ms, print_table
-from shared import Command, SessionConfig
+from shared import Command, Mode, SessionConfig
 
 GROWTH_LIMIT_MIB = 20 / 1.048576  # 20 MB
 
@@ -185,7 +185,7 @@ def drive_cars(
             "frames_published": sum(link.frames_published for link in links),
             "publisher_busy": sum(loop.publisher_busy for loop in loops),
             "encode_failures": sum(link.encode_failures + link.invalid_frames for link in links),
-            "stopped_ticks": sum(loop.ticks_by_mode["stopped"] for loop in loops),
+            "stopped_ticks": sum(loop.ticks_by_mode[Mode.STOPPED] for loop in loops),
             "rss_mib": rss,
         }
         for link in links:

@@ -21,7 +21,17 @@ import zenoh
 from fastapi import FastAPI, Request
 
 from bench.report import add_json_flag, emit_json, percentiles_ms, print_table
-from shared import Frame, Keys, SessionConfig, decode_as, encode, encode_jpeg, open_session
+from shared import (
+    Frame,
+    Keys,
+    SessionConfig,
+    decode_as,
+    encode,
+    encode_jpeg,
+    has_subscribers,
+    open_session,
+    undeclare,
+)
 from tests.conftest import free_tcp_port, wait_until
 
 TARGET_JPEG_BYTES = 40_000
@@ -75,9 +85,7 @@ def measure_zenoh(count: int, jpeg: bytes) -> tuple[list[int], list[int]]:
         server.declare_subscriber(keys.frame("raw"), receiver("raw"))
         codec_pub = car.declare_publisher(keys.frame("codec"))
         raw_pub = car.declare_publisher(keys.frame("raw"))
-        if not wait_until(
-            lambda: codec_pub.matching_status.matching and raw_pub.matching_status.matching
-        ):
+        if not wait_until(lambda: has_subscribers(codec_pub) and has_subscribers(raw_pub)):
             raise RuntimeError("subscribers never matched")  # fmt: skip
         for seq in range(count + WARMUP):
 
@@ -90,8 +98,7 @@ def measure_zenoh(count: int, jpeg: bytes) -> tuple[list[int], list[int]]:
 
             send(put_frame)
             send(lambda: raw_pub.put(jpeg))
-        codec_pub.undeclare()
-        raw_pub.undeclare()
+        undeclare(codec_pub, raw_pub)
     return latencies["codec"][WARMUP:], latencies["raw"][WARMUP:]
 
 

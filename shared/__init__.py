@@ -27,8 +27,10 @@ from shared.session import (
     SessionConfig,
     TlsFiles,
     add_session_args,
+    has_subscribers,
     open_session,
     session_config_from_args,
+    undeclare,
 )
 from shared.settings import (
     add_setting_args,
@@ -73,10 +75,12 @@ __all__ = [
     "encode",
     "encode_jpeg",
     "given_settings",
+    "has_subscribers",
     "is_valid_id",
     "open_session",
     "session_config_from_args",
     "setting",
     "settings_from_mapping",
     "settings_table",
+    "undeclare",
 ]

@@ -12,7 +12,7 @@ import dataclasses
 import json
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, Protocol
 
 import zenoh
 
@@ -111,6 +111,25 @@ def _tls_settings(tls: TlsFiles, *, listening: bool) -> dict[str, object]:
     if tls.mutual:  # never switch off mutual TLS that a json5 file asks for
         settings[prefix + "enable_mtls"] = True
     return settings
+
+
+class Declared(Protocol):
+    """A zenoh publisher, subscriber, queryable or liveliness token."""
+
+    def undeclare(self) -> None: ...
+
+
+def undeclare(*entities: Declared) -> None:
+    """Undeclare each, in order (zenoh's stubs leave `undeclare` untyped; this is typed)."""
+    for entity in entities:
+        entity.undeclare()
+
+
+def has_subscribers(publisher: zenoh.Publisher) -> bool:
+    """Whether a subscriber matches `publisher`'s key right now. The status is an object with
+    `.matching` (the design brief, section 8), though zenoh's stub calls it a bool."""
+    status: Any = publisher.matching_status
+    return bool(status.matching)
 
 
 @contextlib.contextmanager

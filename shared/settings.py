@@ -134,15 +134,15 @@ def settings_from_mapping(
     mine: dict[str, Any] = {}
     rest: dict[str, Any] = {}
     for key, value in values.items():
-        item = by_key.get(key)
-        if item is None:
+        found = by_key.get(key)
+        if found is None:
             rest[key] = value
-        elif isinstance(value, str) and item.spec.parse is not None:
-            mine[item.name] = item.spec.parse(value)
-        elif isinstance(value, str) and item.kind is Path:
-            mine[item.name] = Path(value)
+        elif isinstance(value, str) and found.spec.parse is not None:
+            mine[found.name] = found.spec.parse(value)
+        elif isinstance(value, str) and found.kind is Path:
+            mine[found.name] = Path(value)
         else:
-            mine[item.name] = value
+            mine[found.name] = value
     return mine, rest
 
 

@@ -4,6 +4,7 @@ inside functions included: who may import whom, and no import circles."""
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -26,7 +27,7 @@ def _module_name(path: Path) -> str:
 
 def _imports(path: Path, module: str) -> set[str]:
     """Every module `path` imports, resolved to names in our packages."""
-    found = set()
+    found: set[str] = set()
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
@@ -111,10 +112,22 @@ def test_tests_do_not_import_benchmarks_and_benchmarks_do_not_patch_the_path() -
 
 
 def _all_imports(path: Path) -> set[str]:
-    names = set()
+    names: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
             names.add(node.module)
     return names
+
+
+IGNORE = "# type" + ": ignore"  # spelled in two, so this file holds no such comment itself
+
+
+def test_every_type_ignore_says_why_on_its_own_line() -> None:
+    reasoned = re.compile(re.escape(IGNORE) + r"\[[a-z, -]+\]\s+#\s*\S")
+    for package in (*PACKAGES, "bench", "tests"):
+        for path in (REPO / package).rglob("*.py"):
+            for number, line in enumerate(path.read_text().splitlines(), start=1):
+                if IGNORE in line:
+                    assert reasoned.search(line), f"{path}:{number}: say why, on the same line"

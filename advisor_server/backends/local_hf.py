@@ -47,14 +47,12 @@ class TransformersBackend:
         self._device = "cuda" if torch.cuda.is_available() else "cpu"
         dtype = torch.float16 if self._device == "cuda" else torch.float32
         try:
-            # transformers' annotations are partial: the two calls below type-check loosely.
-            self._processor = transformers.AutoProcessor.from_pretrained(  # type: ignore[no-untyped-call]
-                self.model_dir, local_files_only=True
-            )
-            model = transformers.AutoModelForImageTextToText.from_pretrained(
+            processors: Any = transformers.AutoProcessor  # from_pretrained is unannotated
+            self._processor = processors.from_pretrained(self.model_dir, local_files_only=True)
+            model: Any = transformers.AutoModelForImageTextToText.from_pretrained(
                 self.model_dir, local_files_only=True, dtype=dtype
-            )
-            self._model = model.to(self._device)  # type: ignore[arg-type]
+            )  # Any: transformers' annotation of .to() names the model as its argument
+            self._model = model.to(self._device)
         except (OSError, ValueError) as err:
             raise ConfigError(f"cannot load a model from {self.model_dir}: {err}") from err
         self._model.train(False)

@@ -16,7 +16,17 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from shared import Frame, InvalidImage, Keys, ProtocolError, Telemetry, encode, encode_jpeg
+from shared import (
+    Frame,
+    InvalidImage,
+    Keys,
+    ProtocolError,
+    Telemetry,
+    encode,
+    encode_jpeg,
+    has_subscribers,
+    undeclare,
+)
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +107,7 @@ class ZenohLink:
     @property
     def advisor_present(self) -> bool:
         """An advisor subscribes to this vehicle's frames right now."""
-        return bool(self._frame_pub.matching_status.matching)
+        return has_subscribers(self._frame_pub)
 
     def offer_frame(self, job: FrameJob) -> bool:
         """Queue a frame for encoding and publishing; False (nothing queued) while busy, or
@@ -133,12 +143,10 @@ class ZenohLink:
             self._closing = True
             self._cond.notify()
         self._worker.join(timeout=5.0)
-        self._token.undeclare()
-        self._controls.undeclare()
+        undeclare(self._token, self._controls)
         if self._instructions is not None:
-            self._instructions.undeclare()
-        self._telemetry_pub.undeclare()
-        self._frame_pub.undeclare()
+            undeclare(self._instructions)
+        undeclare(self._telemetry_pub, self._frame_pub)
 
     def __enter__(self) -> ZenohLink:
         return self

@@ -231,7 +231,7 @@ def _read_frames(route_dir: Path, expected: int) -> list[RouteFrame]:
         raise DatasetError(f"missing {path}") from None
     if not rows or tuple(rows[0]) != CSV_HEADER:
         raise DatasetError(f"{path}: header must be {','.join(CSV_HEADER)}")
-    frames = []
+    frames: list[RouteFrame] = []
     for line_no, row in enumerate(rows[1:], start=2):
         try:
             frame, t_ns, steering, throttle = int(row[0]), int(row[1]), float(row[2]), float(row[3])

@@ -14,7 +14,17 @@ import zenoh
 
 from advisor_server import AdvisorServer, ServerConfig
 from advisor_server.backends import Advice, AdviceRequest
-from shared import Command, Frame, Instruction, Keys, decode_as, encode, encode_jpeg
+from shared import (
+    Command,
+    Frame,
+    Instruction,
+    Keys,
+    decode_as,
+    encode,
+    encode_jpeg,
+    has_subscribers,
+    undeclare,
+)
 from tests.conftest import Loopback, wait_until
 
 KEYS = Keys()
@@ -102,7 +112,7 @@ class Car:
     def publisher(self, vehicle: str) -> Any:
         if vehicle not in self._publishers:
             publisher = self.session.declare_publisher(KEYS.frame(vehicle))
-            assert wait_until(lambda: publisher.matching_status.matching)
+            assert wait_until(lambda: has_subscribers(publisher))
             self._publishers[vehicle] = publisher
         return self._publishers[vehicle]
 
@@ -123,9 +133,9 @@ class Car:
 
     def close(self) -> None:
         for publisher in self._publishers.values():
-            publisher.undeclare()
+            undeclare(publisher)
         if self._subscriber is not None:
-            self._subscriber.undeclare()
+            undeclare(self._subscriber)
 
 
 def server_config(loopback: Loopback, **overrides: Any) -> ServerConfig:

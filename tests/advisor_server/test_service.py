@@ -9,7 +9,7 @@ from collections.abc import Callable
 import msgpack
 import pytest
 
-from advisor_server import AdvisorServer, BackendError
+from advisor_server import Advice, AdviceRequest, AdvisorServer, BackendError
 from shared import MAX_MESSAGE_BYTES, Command, Instruction, encode
 from tests.advisor_server.conftest import KEYS, Car, FakeBackend, frame, jpeg
 from tests.conftest import Loopback, wait_until
@@ -139,8 +139,12 @@ def test_invalid_frames_are_counted_logged_once_and_survived(
             time.sleep(0.01)
     car.send_raw("car-1", b"x" * (MAX_MESSAGE_BYTES + 1))
     loopback.car.put(f"{KEYS.prefix}/{'x' * 65}/frame", b"")  # not a valid vehicle id
+
+    def dropped_for(reason: str) -> Callable[[], bool]:
+        return lambda: server.stats.frames_dropped.get(reason=reason) >= 1
+
     for reason in bad:
-        assert wait_until(lambda r=reason: server.stats.frames_dropped.get(reason=r) >= 1), reason
+        assert wait_until(dropped_for(reason)), reason
     assert wait_until(lambda: server.stats.frames_dropped.get(reason="too_large") == 1)
     assert wait_until(lambda: server.stats.frames_dropped.get(reason="bad_key") == 1)
     car.send(frame("car-1", 99, {"oracle": "RIGHT"}))
@@ -187,9 +191,7 @@ def test_liveliness_token_is_declared(start_server: Start, loopback: Loopback) -
 
 def test_reasoning_is_bounded(start_server: Start, car: Car) -> None:
     class Verbose(FakeBackend):
-        async def advise(self, request):  # type: ignore[no-untyped-def]
-            from advisor_server.backends import Advice
-
+        async def advise(self, request: AdviceRequest) -> Advice:
             return Advice(Command.RIGHT, "x" * 10_000)
 
     start_server(Verbose())

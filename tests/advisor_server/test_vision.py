@@ -9,37 +9,36 @@ import asyncio
 import numpy as np
 import pytest
 
-from advisor_server.backends import AdviceRequest
+from advisor_server.backends import Advice, AdviceRequest
 from advisor_server.backends.vision import VisionBackend
 from advisor_server.freespace import analyse
+from phone_side.lab.sim.labelled import LabelledFrame, oracle_frames
 from shared import Command, decode_jpeg, encode_jpeg
 
 pytest.importorskip("pybullet")
 
 
 @pytest.fixture(scope="module")
-def sim_frames() -> list[tuple[str, object, np.ndarray]]:
-    from phone_side.lab.sim.labelled import oracle_frames
-
+def sim_frames() -> list[LabelledFrame]:
     return [
-        (frame.category, frame.command, frame.rgb)
+        frame
         for scenario in ("S110", "S011", "zigzag")
         for frame in oracle_frames(scenario, seed=0, every=8)
     ]
 
 
-def test_answers_are_commands_or_reasons_and_deterministic(sim_frames: list) -> None:
-    for _, _, rgb in sim_frames[:20]:
-        first, second = analyse(rgb), analyse(rgb.copy())
+def test_answers_are_commands_or_reasons_and_deterministic(sim_frames: list[LabelledFrame]) -> None:
+    for frame in sim_frames[:20]:
+        first, second = analyse(frame.rgb), analyse(frame.rgb.copy())
         assert first == second
         assert (first.command is None) == (first.reason is not None)
         assert 0.0 <= first.confidence <= 1.0
 
 
-def test_backend_wraps_the_analysis(sim_frames: list) -> None:
-    _, _, rgb = sim_frames[0]
+def test_backend_wraps_the_analysis(sim_frames: list[LabelledFrame]) -> None:
+    rgb = sim_frames[0].rgb
 
-    async def ask() -> object:
+    async def ask() -> Advice:
         backend = VisionBackend(workers=1)
         try:
             jpeg = encode_jpeg(rgb, 85)
@@ -63,25 +62,26 @@ def test_blank_and_noise_frames_do_not_crash() -> None:
         assert (result.command is None) == (result.reason is not None)
 
 
-def test_agrees_with_the_oracle_where_it_matters(sim_frames: list) -> None:
-    decide = [(truth, rgb) for category, truth, rgb in sim_frames if category == "decide"]
-    agree = sum(analyse(rgb).command is truth for truth, rgb in decide)
+def test_agrees_with_the_oracle_where_it_matters(sim_frames: list[LabelledFrame]) -> None:
+    decide = [frame for frame in sim_frames if frame.category == "decide"]
+    agree = sum(analyse(frame.rgb).command is frame.command for frame in decide)
     assert len(decide) >= 20
     assert agree / len(decide) >= 0.95
 
 
-def test_says_middle_when_nothing_blocks(sim_frames: list) -> None:
+def test_says_middle_when_nothing_blocks(sim_frames: list[LabelledFrame]) -> None:
     """Past the obstacles the end wall (floor-coloured, no baseboard) and the bins along the
     walls are not a group to pass."""
-    middle = [rgb for category, _, rgb in sim_frames if category == "middle"]
+    middle = [frame.rgb for frame in sim_frames if frame.category == "middle"]
     agree = sum(analyse(rgb).command is Command.MIDDLE for rgb in middle)
     assert len(middle) >= 10
     assert agree / len(middle) >= 0.9
 
 
-def test_reports_the_geometry_it_decided_on(sim_frames: list) -> None:
-    _, truth, rgb = next(f for f in sim_frames if f[0] == "decide")
-    result = analyse(rgb)
+def test_reports_the_geometry_it_decided_on(sim_frames: list[LabelledFrame]) -> None:
+    frame = next(f for f in sim_frames if f.category == "decide")
+    truth = frame.command
+    result = analyse(frame.rgb)
     assert result.command is truth
     assert result.left_gap_m is not None and result.right_gap_m is not None
     assert result.hallway_width_m is not None and 1.5 < result.hallway_width_m < 4.0

@@ -56,7 +56,12 @@ def test_newest_frame_only_and_stall_detected() -> None:
         assert wait_until(lambda: camera.frames_captured > 50)
         first = camera.latest()
         assert first is not None
-        assert wait_until(lambda: camera.latest().index > first.index + 10)  # type: ignore[union-attr]
+
+        def moved_on() -> bool:
+            frame = camera.latest()
+            return frame is not None and frame.index > first.index + 10
+
+        assert wait_until(moved_on)
         frame = camera.latest()
         assert frame is not None and frame.image_rgb.shape == (4, 6, 3)
         assert 0 <= clock.now_ns() - frame.t_capture_ns < 1_000_000_000
@@ -81,7 +86,7 @@ def test_newest_frame_only_and_stall_detected() -> None:
 
 def test_video_file_is_read_at_its_rate_and_ends(tmp_path: Path) -> None:
     path = tmp_path / "clip.avi"
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 50.0, (64, 48))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 50.0, (64, 48))
     for i in range(10):
         writer.write(np.full((48, 64, 3), i * 20, dtype=np.uint8))
     writer.release()

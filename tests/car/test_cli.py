@@ -12,6 +12,7 @@ import pytest
 from phone_side.car import drive_cli, record_cli
 from phone_side.car.dataset import load_dataset
 from phone_side.car.platforms import Platform
+from phone_side.car.platforms import build_platform as real_build_platform
 from phone_side.cli import build_parser, main
 from phone_side.lab.sim.platform import SimPlatform
 from shared import Clock, Command
@@ -34,7 +35,6 @@ def fake_car(monkeypatch: pytest.MonkeyPatch) -> list[FakeSim]:
         adapter = SimPlatform(sim, clock)
         return adapter.as_platform()
 
-    real_build_platform = drive_cli.build_platform
     monkeypatch.setattr(drive_cli, "build_platform", build_platform)
     monkeypatch.setattr(record_cli, "build_platform", build_platform)
     monkeypatch.setattr(drive_cli, "load_policy", lambda settings: FakePolicy())

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 import pytest
 
-from phone_side.car.control_loop import ControlLoop, apply_limits
+from phone_side.car.control_loop import ControlLoop, TickReport, apply_limits
 from phone_side.car.settings import DriveSettings
 from shared import Command, Control, ControlAction, ManualClock, Mode, encode
 from tests.car.helpers import (
@@ -22,14 +23,14 @@ TICK_S = 1 / 30
 
 
 class Rig:
-    def __init__(self, **config: object) -> None:
+    def __init__(self, **config: Any) -> None:
         self.clock = ManualClock(1_000_000_000)
         self.camera = FakeCamera(self.clock)
         self.actuator = RecordingActuator()
         self.policy = FakePolicy()
         self.link = FakeLink()
         self.loop = ControlLoop(
-            DriveSettings(**config),  # type: ignore[arg-type]
+            DriveSettings(**config),
             vehicle=VEHICLE,
             camera=self.camera,
             actuator=self.actuator,
@@ -38,7 +39,7 @@ class Rig:
             link=self.link,
         )
 
-    def tick(self, capture: bool = True):  # type: ignore[no-untyped-def]
+    def tick(self, capture: bool = True) -> TickReport:
         if capture:
             self.camera.capture()
         report = self.loop.tick()

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,9 +12,9 @@ from shared import Command
 from tests.policy_fixtures import write_synthetic_dataset
 
 
-def _write(root: Path, route_id: str = "r0", frames: int = 3, **kw: object) -> None:
+def _write(root: Path, route_id: str = "r0", frames: int = 3, **kw: Any) -> None:
     kw = {"label": Command.LEFT, "source": "test", "camera_profile": "sim", **kw}
-    with RouteWriter(root, route_id, **kw) as w:  # type: ignore[arg-type]
+    with RouteWriter(root, route_id, **kw) as w:
         for t in range(frames):
             w.add(np.full((160, 320, 3), 10 * t, np.uint8), 100 + t, -0.25 * t, 0.5)
 

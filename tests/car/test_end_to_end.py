@@ -6,6 +6,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 import zenoh
@@ -25,6 +26,7 @@ from shared import (
     Telemetry,
     decode_as,
     encode,
+    undeclare,
 )
 from tests.car.helpers import VEHICLE, FakePolicy, FakeSim, instruction_for
 from tests.conftest import Loopback, wait_until
@@ -87,21 +89,23 @@ class Responder:
         self._stop.set()
         for thread in self._threads:
             thread.join(timeout=2.0)
-        self._frames.undeclare()
-        self._pub.undeclare()
+        undeclare(self._frames)
+        undeclare(self._pub)
 
 
 class Car:
-    def __init__(self, loopback: Loopback, **config: object) -> None:
+    def __init__(self, loopback: Loopback, **config: Any) -> None:
         self.clock = MonotonicClock()
-        self.platform = SimPlatform(FakeSim(steps_to_goal=10**6), self.clock)
+        self.sim = FakeSim(steps_to_goal=10**6)
+        self.policy = FakePolicy()
+        self.platform = SimPlatform(self.sim, self.clock)
         self.link = ZenohLink(loopback.car, VEHICLE, jpeg_quality=70)
         self.loop = ControlLoop(
-            DriveSettings(rate_hz=RATE_HZ, **config),  # type: ignore[arg-type]
+            DriveSettings(rate_hz=RATE_HZ, **config),
             vehicle=VEHICLE,
             camera=self.platform.camera,
             actuator=self.platform.actuator,
-            policy=FakePolicy(),
+            policy=self.policy,
             clock=self.clock,
             link=self.link,
         )
@@ -155,11 +159,11 @@ def test_advised_drive_end_to_end(loopback: Loopback, car: Car) -> None:
         assert wait_until(
             lambda: car.loop.tick().decision.mode is Mode.STOPPED, timeout_s=2.0, step_s=0.03
         )
-        assert car.platform.sim.applied[-1] == (0.0, 0.0)  # type: ignore[attr-defined]
+        assert car.sim.applied[-1] == (0.0, 0.0)
     finally:
         responder.close()
-        control.undeclare()
-        telemetry.undeclare()
+        undeclare(control)
+        undeclare(telemetry)
 
 
 @pytest.mark.parametrize("advisor", ["gone", "slow", "flooding"])
@@ -184,7 +188,7 @@ def test_loop_keeps_its_rate(loopback: Loopback, car: Car, advisor: str) -> None
         assert rejected["unknown_frame"] + rejected["wrong_vehicle"] + rejected["malformed"] > 50
         # Forged instructions (all LEFT) are never used. Genuine answers may be pushed out of
         # the ring by the flood: the car then drives on its own head, which is safe.
-        assert Command.LEFT not in car.loop.policy.calls  # type: ignore[attr-defined]
+        assert Command.LEFT not in car.policy.calls
     if advisor == "gone":
         assert car.loop.last is not None and car.loop.last.decision.mode is Mode.FALLBACK
         # With no advisor subscribed, no frame is sent to hold an in-flight slot.

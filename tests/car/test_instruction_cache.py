@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from phone_side.car.instruction_cache import InstructionCache
-from shared import Command, ManualClock, encode
+from shared import Command, Instruction, ManualClock, encode
 from tests.car.helpers import VEHICLE, instruction_for
 
 MAX_AGE_S = 1.0
@@ -39,11 +39,11 @@ def test_accepts_an_answer_to_a_sent_frame() -> None:
         (instruction_for(1, 5), "unknown_frame"),  # right seq, forged capture time
     ],
 )
-def test_rejects_and_counts_by_reason(instruction: object, reason: str) -> None:
+def test_rejects_and_counts_by_reason(instruction: Instruction, reason: str) -> None:
     clock = ManualClock()
     cache = make_cache(clock)
     cache.note_sent(1, 0)
-    assert not cache.offer(instruction)  # type: ignore[arg-type]
+    assert not cache.offer(instruction)
     assert cache.rejected[reason] == 1
     assert cache.current() is None
 

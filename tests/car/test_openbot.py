@@ -8,8 +8,10 @@ import re
 import select
 import threading
 import time
+from collections.abc import Iterator
 
 import pytest
+import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -104,7 +106,7 @@ class FakeBoard:
 
 
 @pytest.fixture
-def board_and_port():  # type: ignore[no-untyped-def]
+def board_and_port() -> Iterator[tuple[FakeBoard, serial.Serial]]:
     master, slave = os.openpty()
     board = FakeBoard(master)
     port = open_serial(os.ttyname(slave))
@@ -116,7 +118,7 @@ def board_and_port():  # type: ignore[no-untyped-def]
         os.close(master)
 
 
-def test_protocol_against_fake_board(board_and_port) -> None:  # type: ignore[no-untyped-def]
+def test_protocol_against_fake_board(board_and_port: tuple[FakeBoard, serial.Serial]) -> None:
     board, port = board_and_port
     actuator = OpenBotActuator(port, body="rc", heartbeat_ms=750, heartbeat_every_s=0.1)
     try:

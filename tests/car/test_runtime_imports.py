@@ -51,7 +51,7 @@ def test_importing_every_module_of_the_runtime_loads_no_lab_server_or_their_pack
 
 
 def _video(path: Path, frames: int = 90) -> Path:
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (320, 160))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 30.0, (320, 160))
     rng = np.random.default_rng(0)
     for _ in range(frames):
         writer.write(rng.integers(0, 256, (160, 320, 3), np.uint8))

@@ -4,6 +4,8 @@ setting not given has the same default everywhere."""
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
+from typing import Any
 
 import pytest
 
@@ -64,10 +66,10 @@ def test_a_given_flag_reaches_drive_and_eval_alike() -> None:
 
 
 def test_out_of_range_values_are_refused_with_the_setting_named() -> None:
-    for changes, name in (({"max_age_s": 0}, "max_age_s"), ({"jpeg_quality": 0}, "jpeg_quality"),
-                          ({"max_missed_deadlines": -1}, "max_missed_deadlines")):  # fmt: skip
+    cases: list[tuple[str, Any]] = [("max_age_s", 0.0), ("jpeg_quality", 0), ("threads", 0)]
+    for name, value in cases:
         with pytest.raises(ValueError, match=name):
-            DriveSettings(**changes)  # type: ignore[arg-type]
+            replace(DriveSettings(), **{name: value})
 
 
 def test_the_deadline_stop_defaults_by_platform() -> None:

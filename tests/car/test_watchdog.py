@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from phone_side.car.control_loop import ControlLoop
+from phone_side.car.control_loop import ControlLoop, TickReport
 from phone_side.car.rate import RateKeeper
 from phone_side.car.settings import DriveSettings
 from phone_side.car.watchdog import Watchdog
@@ -88,7 +88,11 @@ def test_loop_that_cannot_keep_time_stops_the_car() -> None:
         policy=SlowPolicy(),
         clock=clock,
     )
-    loop.run(threading.Event(), max_ticks=8, on_tick=lambda report: camera.capture())
+
+    def capture(report: TickReport) -> None:
+        camera.capture()
+
+    loop.run(threading.Event(), max_ticks=8, on_tick=capture)
     assert loop.watchdog.reasons[:1] == ("deadline",)
     assert loop.last is not None and loop.last.decision.mode is Mode.STOPPED
     assert actuator.applied[-1] == (0.0, 0.0)

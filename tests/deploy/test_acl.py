@@ -19,11 +19,12 @@ import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import pytest
 import zenoh
 
-from shared import Keys, SessionConfig, open_session
+from shared import Keys, SessionConfig, has_subscribers, open_session, undeclare
 from tests.conftest import free_tcp_port, wait_until
 from tests.deploy.conftest import DEPLOY, tls_of
 
@@ -72,7 +73,7 @@ def _router_config(tmp: Path, certs: Path, port: int) -> Path:
 
 def _member(name: str, certs: Path, endpoint: str, json5: str | None) -> SessionConfig:
     # The car file makes a peer; the others are clients, like the CLIs with --mode client.
-    mode = "peer" if json5 == "car-mtls.json5" else "client"
+    mode: Literal["peer", "client"] = "peer" if json5 == "car-mtls.json5" else "client"
     return SessionConfig(
         mode=mode,
         connect=(endpoint,),
@@ -117,7 +118,7 @@ def fleet(tmp_path_factory: pytest.TempPathFactory, certs: Path) -> Iterator[Fle
         inbox["intruder"].listen(sessions["intruder"], KEYS.all_of("frame"))
         # car-01 was retrying since before the router existed: wait until it is through.
         probe = sessions["car-01"].declare_publisher(KEYS.frame("car-01"))
-        assert wait_until(lambda: probe.matching_status.matching, timeout_s=WAIT_S)
+        assert wait_until(lambda: has_subscribers(probe), timeout_s=WAIT_S)
         yield Fleet(sessions, inbox)
 
 
@@ -142,7 +143,7 @@ def test_advisor_sees_which_cars_are_present(fleet: Fleet) -> None:
     try:
         assert wait_until(lambda: KEYS.vehicle_token("car-02") in present, timeout_s=WAIT_S)
     finally:
-        token.undeclare()
+        undeclare(token)
 
 
 def test_a_car_cannot_publish_frames_as_another_car(fleet: Fleet) -> None:

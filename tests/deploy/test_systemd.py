@@ -20,9 +20,13 @@ UNITS = {
 }
 
 
+class _UnitParser(configparser.ConfigParser):
+    def optionxform(self, optionstr: str) -> str:
+        return optionstr  # systemd keys are case-sensitive
+
+
 def _service(unit: str) -> configparser.SectionProxy:
-    parser = configparser.ConfigParser(interpolation=None, strict=False)
-    parser.optionxform = str  # systemd keys are case-sensitive
+    parser = _UnitParser(interpolation=None, strict=False)
     parser.read_string((DEPLOY / "systemd" / unit).read_text())
     return parser["Service"]
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from shared import ConfigError, Keys, SessionConfig, TlsFiles, open_session
+from shared import ConfigError, Keys, SessionConfig, TlsFiles, has_subscribers, open_session
 from tests.conftest import free_tcp_port, wait_until
 from tests.deploy.conftest import tls_of
 
@@ -32,11 +32,11 @@ def _round_trip(server: zenoh.Session, car: zenoh.Session) -> None:
         KEYS.instruction("car-01"), lambda s: instructions.append(s.payload.to_bytes())
     )
     frame_pub = car.declare_publisher(KEYS.frame("car-01"))
-    assert wait_until(lambda: frame_pub.matching_status.matching, timeout_s=5)
+    assert wait_until(lambda: has_subscribers(frame_pub), timeout_s=5)
     frame_pub.put(b"frame")
     assert wait_until(lambda: frames == [b"frame"], timeout_s=5)
     instruction_pub = server.declare_publisher(KEYS.instruction("car-01"))
-    assert wait_until(lambda: instruction_pub.matching_status.matching, timeout_s=5)
+    assert wait_until(lambda: has_subscribers(instruction_pub), timeout_s=5)
     instruction_pub.put(b"LEFT")
     assert wait_until(lambda: instructions == [b"LEFT"], timeout_s=5)
 

@@ -10,16 +10,19 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pytest
+import zenoh
 
-from phone_side.car.advisor_link import ZenohLink
+from phone_side.car.advisor_link import FrameJob, ZenohLink
+from phone_side.car.cameras import CameraFrame
 from phone_side.car.control_loop import ControlLoop, TickReport
 from phone_side.car.settings import DriveSettings
 from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
 from phone_side.lab.sim.platform import SimPlatform
-from shared import Mode, MonotonicClock, SessionConfig, open_session
+from shared import Mode, MonotonicClock, SessionConfig, Telemetry, open_session
 from tests.car.helpers import FakePolicy
 
 RATE_HZ = 30.0
@@ -199,22 +202,17 @@ class LiveCamera:
     """A fast fake camera: every `latest()` is a fresh frame stamped now, with `meta` (the
     server's test backends read the vehicle from it); `stalled` freezes it."""
 
-    def __init__(self, clock: MonotonicClock, meta: dict[str, object] | None = None) -> None:
-        from phone_side.car.cameras import CameraFrame
-
-        self._frame_type = CameraFrame
+    def __init__(self, clock: MonotonicClock, meta: dict[str, Any] | None = None) -> None:
         self.clock = clock
         self.meta = meta
         self.stalled = False
         self._image = np.random.default_rng(0).integers(40, 200, (48, 64, 3), dtype=np.uint8)
         self._index = 0
-        self._latest = None
+        self._latest: CameraFrame | None = None
 
-    def latest(self):  # type: ignore[no-untyped-def]
+    def latest(self) -> CameraFrame:
         if not self.stalled or self._latest is None:
-            self._latest = self._frame_type(
-                self._image, self.clock.now_ns(), self._index, self.meta
-            )
+            self._latest = CameraFrame(self._image, self.clock.now_ns(), self._index, self.meta)
             self._index += 1
         return self._latest
 
@@ -242,10 +240,10 @@ class AgeRecordingLink:
         self.clock = clock
         self.ages_s: list[float] = []
 
-    def offer_frame(self, job):  # type: ignore[no-untyped-def]
+    def offer_frame(self, job: FrameJob) -> bool:
         return self.link.offer_frame(job)
 
-    def offer_telemetry(self, telemetry):  # type: ignore[no-untyped-def]
+    def offer_telemetry(self, telemetry: Telemetry) -> None:
         self.link.offer_telemetry(telemetry)
 
     def poll_instructions(self) -> list[bytes]:
@@ -271,7 +269,7 @@ class FastCar:
 
     def __init__(
         self,
-        session,  # type: ignore[no-untyped-def]
+        session: zenoh.Session,
         vehicle: str,
         *,
         rate_hz: float = RATE_HZ,

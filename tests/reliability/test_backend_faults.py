@@ -36,11 +36,11 @@ GARBAGE: list[Any] = [
     "LEFT",
     42,
     {"command": "LEFT"},
-    Advice("LEFT", "a string, not a Command"),  # type: ignore[arg-type]
+    Advice("LEFT", "a string, not a Command"),  # type: ignore[arg-type]  # garbage on purpose
     Advice(Command.LEFT, "confidence out of range", confidence=7.0),
     Advice(Command.LEFT, "confidence not a number", confidence=math.nan),
-    Advice(Command.LEFT, b"bytes for text"),  # type: ignore[arg-type]
-    Advice(None, "nil with a reason that is not a string", reason=3),  # type: ignore[arg-type]
+    Advice(Command.LEFT, b"bytes for text"),  # type: ignore[arg-type]  # garbage on purpose
+    Advice(None, "nil with a reason that is not a string", reason=3),  # type: ignore[arg-type]  # garbage
 ]
 
 
@@ -75,7 +75,8 @@ class ByVehicleBackend:
         if vehicle == "late":
             await asyncio.sleep(LATE_DELAY_S)
             return Advice(Command.LEFT, "right answer, too late")
-        return next(self._garbage)  # type: ignore[no-any-return]
+        answer: Advice = next(self._garbage)  # not an Advice at all, often: that is the test
+        return answer
 
     async def ready(self) -> bool:
         return True
@@ -169,7 +170,8 @@ class GarbageBackend:
         return None
 
     async def advise(self, request: AdviceRequest) -> Advice:
-        return next(self._answers)  # type: ignore[no-any-return]
+        answer: Advice = next(self._answers)  # GARBAGE: anything but a valid Advice
+        return answer
 
     async def ready(self) -> bool:
         return True

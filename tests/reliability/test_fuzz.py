@@ -15,7 +15,7 @@ import asyncio
 import collections
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import pytest
 import zenoh
@@ -33,6 +33,7 @@ from shared import (
     ProtocolError,
     decode_as,
     decode_jpeg,
+    undeclare,
 )
 from tests.conftest import Loopback, wait_until
 from tests.reliability.conftest import FastCar
@@ -87,7 +88,7 @@ class Rig:
         for car in self.cars:
             car.start()
 
-    def _genuine(self, sample) -> None:  # type: ignore[no-untyped-def]
+    def _genuine(self, sample: zenoh.Sample) -> None:
         """The server's own answers to car-1 (the fuzzer's go to the same key: skip those)."""
         payload = sample.payload.to_bytes()
         try:
@@ -102,7 +103,7 @@ class Rig:
                 self.genuine.append(payload)
                 self.genuine_count += 1
 
-    def _fuzzed(self, sample) -> None:  # type: ignore[no-untyped-def]
+    def _fuzzed(self, sample: zenoh.Sample) -> None:
         if KEYS.vehicle_of(str(sample.key_expr), "instruction") not in ("good", "car-1"):
             self.fuzz_answers += 1
 
@@ -114,7 +115,7 @@ class Rig:
         for car in self.cars:
             car.close()
         for sub in self._subs:
-            sub.undeclare()
+            undeclare(sub)
         self.server.stop()
 
 
@@ -186,7 +187,7 @@ def fuzz_server(rig: Rig, count: int, seed: int) -> dict[str, object]:
         kinds[case.kind] += 1
         sent += 1
         if sent % BATCH == 0 or sent == count:
-            assert wait_until(lambda n=sent: counted() >= n, 10, 0.001), (
+            assert wait_until(_reached(counted, sent), 10, 0.001), (
                 f"server counted {counted()} of {sent}"
             )
     elapsed_s = time.monotonic() - t0
@@ -238,11 +239,11 @@ def fuzz_car(rig: Rig, count: int, seed: int) -> dict[str, object]:
             kinds[case.kind] += 1
             sent += 1
             if sent % BATCH == 0 or sent == count:
-                assert wait_until(lambda n=sent: counted() >= n, 10, 0.001), (
+                assert wait_until(_reached(counted, sent), 10, 0.001), (
                     f"car counted {counted()} of {sent}"
                 )
     finally:
-        publisher.undeclare()
+        undeclare(publisher)
     elapsed_s = time.monotonic() - t0
     got = collections.Counter(cache.rejected)
     got.subtract(before)
@@ -282,3 +283,8 @@ def test_fuzz_server_and_car_short(rig: Rig) -> None:
 def test_fuzz_server_and_car_full(rig: Rig) -> None:
     fuzz_server(rig, FULL, seed=2)
     fuzz_car(rig, FULL, seed=2)
+
+
+def _reached(counted: Callable[[], int], n: int) -> Callable[[], bool]:
+    """A predicate: at least `n` counted (bound now, not when a loop variable moves on)."""
+    return lambda: counted() >= n

@@ -10,6 +10,7 @@ on 127.0.0.1. `/v1/events` is left out: it is an endless event stream by design.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import httpx
 import numpy as np
@@ -17,6 +18,7 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from schemathesis.core.result import Ok
 
 from advisor_server import AdvisorServer, ServerConfig
 from advisor_server.http_app import create_app
@@ -42,6 +44,7 @@ def test_http_api_from_its_schema(http_server: AdvisorServer) -> None:
     api = schemathesis.openapi.from_dict(create_app(http_server).openapi())
     statuses: dict[str, set[int]] = {}
     for result in api.get_all_operations():
+        assert isinstance(result, Ok), result
         operation = result.ok()
         if operation.path == "/v1/events":
             continue
@@ -52,7 +55,7 @@ def test_http_api_from_its_schema(http_server: AdvisorServer) -> None:
         @settings(
             max_examples=40, deadline=None, database=None, suppress_health_check=list(HealthCheck)
         )
-        def call(case) -> None:  # type: ignore[no-untyped-def]
+        def call(case: schemathesis.Case[Any]) -> None:
             response = case.call(base_url=http_server.http_url, timeout=10)
             status = response.status_code
             statuses[f"{case.method.upper()} {case.path}"].add(status)

@@ -205,7 +205,7 @@ def test_decode_as_checks_the_kind() -> None:
 
 def test_constructing_an_invalid_message_fails_the_same_way() -> None:
     with pytest.raises(ProtocolError):
-        Telemetry(vehicle="c", t_ns=1, mode="advised", steering=2.0, throttle=0, loop_hz=1)
+        Telemetry(vehicle="c", t_ns=1, mode=Mode.ADVISED, steering=2.0, throttle=0, loop_hz=1)
 
 
 def _only_protocol_errors(data: bytes) -> None:

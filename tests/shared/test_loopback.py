@@ -6,7 +6,7 @@ import queue
 
 import zenoh
 
-from shared import Command, Frame, Instruction, Keys, decode_as, encode
+from shared import Command, Frame, Instruction, Keys, decode_as, encode, has_subscribers, undeclare
 from tests.conftest import Loopback, wait_until
 
 
@@ -39,13 +39,13 @@ def test_frame_out_instruction_back(loopback: Loopback) -> None:
         ),
     ):
         publisher = loopback.car.declare_publisher(keys.frame("car-1"))
-        assert wait_until(lambda: publisher.matching_status.matching)
+        assert wait_until(lambda: has_subscribers(publisher))
         frame = Frame(
             vehicle="car-1", seq=7, t_capture_ns=123_456, width=4, height=2, image=b"\xff\xd8x"
         )
         publisher.put(encode(frame))
         answer = answers.get(timeout=5)
-        publisher.undeclare()
+        undeclare(publisher)
 
     assert frames_seen == [frame]
     assert (answer.frame_seq, answer.t_capture_ns) == (7, 123_456)

@@ -13,6 +13,7 @@ from shared import (
     SessionConfig,
     TlsFiles,
     add_session_args,
+    has_subscribers,
     open_session,
     session_config_from_args,
 )
@@ -104,6 +105,6 @@ def test_a_client_needs_its_router_but_a_connecting_peer_waits_for_it() -> None:
         )
         with open_session(SessionConfig(listen=(endpoint,))) as server:
             publisher = server.declare_publisher("codriver/c/instruction")
-            assert wait_until(lambda: publisher.matching_status.matching, timeout_s=5)
+            assert wait_until(lambda: has_subscribers(publisher), timeout_s=5)
             publisher.put(b"late but found")
             assert wait_until(lambda: got == [b"late but found"], timeout_s=5)

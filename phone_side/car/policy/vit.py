@@ -97,7 +97,8 @@ class Attention(nn.Module):
         qkv = self.qkv(x).reshape(B, N, 3, self.heads, D // self.heads)
         q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # each (B, heads, N, D/heads)
         y = F.scaled_dot_product_attention(q, k, v)  # (B, heads, N, D/heads)
-        return self.proj(y.transpose(1, 2).reshape(B, N, D))
+        out: torch.Tensor = self.proj(y.transpose(1, 2).reshape(B, N, D))
+        return out
 
 
 class Mlp(nn.Module):
@@ -109,7 +110,8 @@ class Mlp(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.drop(self.fc2(F.gelu(self.fc1(x))))
+        out: torch.Tensor = self.drop(self.fc2(F.gelu(self.fc1(x))))
+        return out
 
 
 class Block(nn.Module):
@@ -124,7 +126,8 @@ class Block(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x + self.attn(self.norm1(x))
-        return x + self.mlp(self.norm2(x))
+        out: torch.Tensor = x + self.mlp(self.norm2(x))
+        return out
 
 
 def resize_pos_embed(
@@ -157,6 +160,9 @@ class ViT(nn.Module):
     pixels; those buffers are not persistent, so the state dict holds only learned weights.
     """
 
+    pixel_mean: torch.Tensor  # buffers, registered below
+    pixel_std: torch.Tensor
+
     def __init__(self, cfg: ViTConfig) -> None:
         super().__init__()
         self.cfg = cfg
@@ -181,7 +187,7 @@ class ViT(nn.Module):
         x = (x - self.pixel_mean) / self.pixel_std
         tokens = self.patch_embed(x)  # (B, N, D), N = (H/p) * (W/p)
         grid_hw = (H // self.cfg.patch, W // self.cfg.patch)
-        pos = self.pos_embed
+        pos: torch.Tensor = self.pos_embed
         if grid_hw != self.grid_hw:  # an input of another size than configured
             pos = resize_pos_embed(pos, self.grid_hw, grid_hw)
         cls = self.cls_token.expand(B, -1, -1)  # (B, 1, D)

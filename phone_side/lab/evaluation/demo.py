@@ -101,12 +101,11 @@ def _drive(
     scenario = load_scenario(args.scenario)
     policy = load_policy(settings.policy, threads=settings.threads)
     session_config = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
+    sim = HallwaySim(scenario, seed=args.seed, control_hz=settings.rate_hz)
     with (
+        SimPlatform(sim, clock) as platform,  # closes the simulator
         open_session(session_config) as session,
         ZenohLink(session, "demo-car", jpeg_quality=settings.jpeg_quality) as link,
-        SimPlatform(
-            HallwaySim(scenario, seed=args.seed, control_hz=settings.rate_hz), clock
-        ) as platform,
     ):
         wait_for(lambda: link.advisor_present, 15.0, "the advisor never subscribed")
         loop = ControlLoop(
@@ -119,7 +118,7 @@ def _drive(
 
         def on_tick(report: TickReport) -> None:
             recording.ticks += 1
-            x_m, y_m, _ = platform.sim.pose
+            x_m, y_m, _ = sim.pose
             command = report.decision.command or Command.MIDDLE
             recording.path.append((x_m, y_m, command))
             if report.decision.mode is Mode.ADVISED:

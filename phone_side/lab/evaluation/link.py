@@ -10,7 +10,18 @@ import zenoh
 
 from phone_side.car.advisor_link import FrameJob, frame_message
 from phone_side.lab.evaluation.latency import LatencyGate
-from shared import Clock, Command, Instruction, Keys, ProtocolError, Telemetry, decode_as, encode
+from shared import (
+    Clock,
+    Command,
+    Instruction,
+    Keys,
+    ProtocolError,
+    Telemetry,
+    decode_as,
+    encode,
+    has_subscribers,
+    undeclare,
+)
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +52,7 @@ class EvalLink:
     @property
     def matched(self) -> bool:
         """An advisor subscribes to this vehicle's frames."""
-        return bool(self._frames.matching_status.matching)
+        return has_subscribers(self._frames)
 
     def offer_frame(self, job: FrameJob) -> bool:
         frame = frame_message(self.vehicle, job, self.jpeg_quality)
@@ -59,8 +70,7 @@ class EvalLink:
         return []
 
     def close(self) -> None:
-        self._instructions.undeclare()
-        self._frames.undeclare()
+        undeclare(self._instructions, self._frames)
 
     def _arrived(self, sample: zenoh.Sample) -> None:
         try:

@@ -15,7 +15,7 @@ HEADER = ("setting", "success", "95 % CI", "outcomes", "mean time s", "advised",
 
 
 def rows(batches: Sequence[Batch], summaries: Sequence[Summary]) -> list[tuple[str, ...]]:
-    table = []
+    table: list[tuple[str, ...]] = []
     for batch, summary in zip(batches, summaries, strict=True):
         low, high = summary.ci95
         ages = f"{summary.age_s['p50']:.2f}/{summary.age_s['p90']:.2f}" if summary.age_s else "-"

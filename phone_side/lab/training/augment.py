@@ -42,7 +42,8 @@ def jitter_colour(
     x = x * (gain * gain_rgb)
     contrast = rng.uniform(1 - cfg.contrast, 1 + cfg.contrast)
     x = (x - x.mean()) * contrast + x.mean()
-    return np.clip(x, 0, 255).astype(np.uint8)
+    jittered: np.ndarray = np.clip(x, 0, 255).astype(np.uint8)
+    return jittered
 
 
 def augment(

@@ -23,7 +23,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from phone_side.car.policy.checkpoint import CheckpointError
+    from phone_side.car.policy.files import CheckpointError
     from phone_side.lab.training.export import export_policy
 
     try:

@@ -162,9 +162,9 @@ def evaluate(net: PolicyNet, s: Samples, k: float, batch_size: int) -> dict[str,
         sums["loss"] += float(loss) * len(idx)
         sums["correct"] += float((logits.argmax(-1) == label).sum())
         V_c = V[torch.arange(len(idx)), label]  # (B, 2)
-        for c in range(3):
-            m = label == c
-            per_class[c] += [
+        for row in range(3):
+            m = label == row
+            per_class[row] += [
                 float(m.sum()),
                 float(((V_c[m, 0] - steering[m]) ** 2).sum()),
                 float(((V_c[m, 1] - throttle[m]) ** 2).sum()),

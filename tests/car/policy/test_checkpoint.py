@@ -7,10 +7,10 @@ import torch
 
 from phone_side.car.policy.checkpoint import (
     Checkpoint,
-    CheckpointError,
     load_checkpoint,
     save_checkpoint,
 )
+from phone_side.car.policy.files import CheckpointError
 from phone_side.car.policy.inference import DrivingPolicy
 from phone_side.car.policy.model import PolicyNet
 from tests.policy_fixtures import TINY

@@ -12,11 +12,13 @@ from phone_side.lab.sim.scenario import builtin_scenarios
 from shared import Command
 
 
-def _run(sim: HallwaySim, plan: Command | str, seed: int, noise: float) -> tuple[bool, list]:
+def _run(
+    sim: HallwaySim, plan: Command | str, seed: int, noise: float
+) -> tuple[bool, list[tuple[float, float, float]]]:
     sim.reset(seed)
     expert = Expert(sim, plan=plan)
     nudge = NoiseProcess(SteeringNoise(scale=noise), sim.dt_s, seed)
-    poses = []
+    poses: list[tuple[float, float, float]] = []
     while True:
         steering, throttle, _ = expert.act()
         result = sim.step(max(-1.0, min(1.0, steering + nudge())), throttle)

@@ -57,8 +57,9 @@ def test_motion_scripts() -> None:
     ped = next(o for o in load_scenario("moving-ped").obstacles if o.motion)
     x0, y0, _ = pose_at(ped, 0.0)
     assert (x0, y0) == (ped.x_m, ped.y_m)
-    (wx, wy) = ped.motion.waypoints[-1]  # type: ignore[union-attr]
-    leg_s = math.dist((ped.x_m, ped.y_m), (wx, wy)) / ped.motion.speed_mps  # type: ignore[union-attr]
+    assert ped.motion is not None
+    (wx, wy) = ped.motion.waypoints[-1]
+    leg_s = math.dist((ped.x_m, ped.y_m), (wx, wy)) / ped.motion.speed_mps
     x1, y1, _ = pose_at(ped, leg_s)
     assert math.isclose(x1, wx) and math.isclose(y1, wy)
     x2, y2, _ = pose_at(ped, 2 * leg_s)  # pingpong: back at the start

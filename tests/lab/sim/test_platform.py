@@ -28,7 +28,8 @@ def test_sim_platform_steps_on_apply_and_stamps_on_the_car_clock() -> None:
     assert int(frame.image_rgb[0, 0, 0]) == 1
     platform.actuator.apply(0.1, 0.5)
     platform.actuator.apply(0.1, 0.5)
-    assert platform.done and platform.outcome.kind == "success"
+    assert platform.done and platform.outcome is not None
+    assert platform.outcome.kind == "success"
     platform.actuator.apply(0.1, 0.5)  # after the end: ignored until the next reset
     assert sim.steps == 3 and sim.seeds == [7]
 

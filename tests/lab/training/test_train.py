@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -15,8 +16,8 @@ from shared import Command
 from tests.policy_fixtures import write_synthetic_dataset
 
 
-def _cfg(data: Path, out: Path, **kw: object) -> TrainConfig:
-    return TrainConfig(data=str(data), out=str(out), epochs=2, batch_size=8, threads=1, **kw)  # type: ignore[arg-type]
+def _cfg(data: Path, out: Path, **kw: Any) -> TrainConfig:
+    return TrainConfig(data=str(data), out=str(out), epochs=2, batch_size=8, threads=1, **kw)
 
 
 def test_split_is_by_route_and_per_label(tmp_path: Path) -> None:
@@ -49,11 +50,11 @@ def test_resume_after_interruption(
     real_evaluate = train_mod.evaluate
     calls = {"n": 0}
 
-    def evaluate_then_crash(*args: object, **kwargs: object) -> dict[str, float]:
+    def evaluate_then_crash(*args: Any, **kwargs: Any) -> dict[str, float]:
         calls["n"] += 1
         if calls["n"] == 2:
             raise KeyboardInterrupt
-        return real_evaluate(*args, **kwargs)  # type: ignore[arg-type]
+        return real_evaluate(*args, **kwargs)
 
     monkeypatch.setattr(train_mod, "evaluate", evaluate_then_crash)
     with pytest.raises(KeyboardInterrupt):
