@@ -28,6 +28,7 @@ from shared import (
     add_session_args,
     add_setting_args,
     given_settings,
+    missing_extra,
     session_config_from_args,
     settings_from_mapping,
 )
@@ -112,6 +113,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         server.start()
     except (CodriverError, OSError) as err:
         print(f"codriver-server: {err}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as err:  # HTTP or a backend this install has not the packages for
+        message = missing_extra(err)
+        if message is None:
+            raise
+        print(f"codriver-server: {message}", file=sys.stderr)
         return 2
     try:
         print(ready_line(server), flush=True)

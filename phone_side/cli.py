@@ -22,6 +22,7 @@ from phone_side.lab.sim import cli as sim_cli
 from phone_side.lab.sim import collect
 from phone_side.lab.sim.platform import SIM
 from phone_side.lab.training import export_cli, train_cli
+from shared import missing_extra
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,7 +54,14 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except ModuleNotFoundError as err:  # a command this install has not the packages for
+        message = missing_extra(err)
+        if message is None:
+            raise
+        print(f"codriver-car {args.command}: error: {message}")
+        return 2
 
 
 if __name__ == "__main__":

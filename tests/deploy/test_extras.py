@@ -10,6 +10,8 @@ import pytest
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 
+from shared.extras import EXTRA_OF
+
 SERVER_AND_LAB = {"fastapi", "uvicorn", "openai", "pybullet", "gymnasium", "matplotlib"}
 
 
@@ -60,3 +62,26 @@ def test_the_server_pulls_no_simulator_plots_or_torch() -> None:
 @pytest.mark.parametrize("package", ["pybullet", "matplotlib", "torch", "fastapi", "onnx"])
 def test_the_lab_brings_the_simulator_plots_training_and_the_server(package: str) -> None:
     assert package in closure({"lab"})
+
+
+@pytest.mark.parametrize(("module", "extra"), sorted(EXTRA_OF.items()))
+def test_the_extra_a_missing_package_names_brings_it(module: str, extra: str) -> None:
+    distribution = {"serial": "pyserial", "PIL": "pillow"}.get(module, module)
+    assert canonicalize_name(distribution) in closure({extra})
+
+
+def test_a_command_missing_a_package_says_which_extra_in_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from phone_side.cli import main
+    from phone_side.lab.sim import cli as sim_cli
+
+    def without_pybullet(args: object) -> int:
+        raise ModuleNotFoundError("No module named 'pybullet'", name="pybullet")
+
+    monkeypatch.setattr(sim_cli, "run", without_pybullet)
+    assert main(["sim", "list"]) == 2
+    assert capsys.readouterr().out.strip() == (
+        "codriver-car sim: error: pybullet is not installed here; it comes with "
+        "pip install 'codriver[lab]'"
+    )
