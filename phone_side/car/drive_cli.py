@@ -158,25 +158,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         policy = load_policy(settings)
         with queued_logging(), contextlib.ExitStack() as stack:
-            platform = build_platform(args, clock, settings.rate_hz)
-            stack.callback(platform.close)
-            link = stack.enter_context(
-                open_link(args, advise=advise, jpeg_quality=settings.jpeg_quality)
-            )
-            recorder = None
-            if args.record:
-                recorder = Recorder(args.record, camera_profile=platform.camera_profile)
-                stack.callback(recorder.close)
-            loop = ControlLoop(
-                settings,
-                vehicle=args.vehicle,
-                camera=platform.camera,
-                actuator=platform.actuator,
-                policy=policy,
-                clock=clock,
-                link=link,
-                recorder=recorder,
-                stepped=platform.stepped,
+            loop, platform, recorder = open_car(
+                stack, args, settings, clock, policy, advise=advise, record=args.record
             )
             drive(loop, platform, args, recorder, stack.enter_context(stop_on_signals()))
     # One clear line for what a user can fix: a camera, a port, a model file, a scenario.
@@ -184,6 +167,39 @@ def run(args: argparse.Namespace) -> int:
         print(f"codriver-car drive: error: {err}")
         return 2
     return 0
+
+
+def open_car(
+    stack: contextlib.ExitStack,
+    args: argparse.Namespace,
+    settings: DriveSettings,
+    clock: MonotonicClock,
+    policy: Policy,
+    *,
+    advise: bool,
+    record: str | None,
+) -> tuple[ControlLoop, Platform, Recorder | None]:
+    """Open the platform, the link and (into `record`) a recorder, each closed by `stack`,
+    and wire the control loop to them (`drive` and `record` alike)."""
+    platform = build_platform(args, clock, settings.rate_hz)
+    stack.callback(platform.close)
+    link = stack.enter_context(open_link(args, advise=advise, jpeg_quality=settings.jpeg_quality))
+    recorder = None
+    if record is not None:
+        recorder = Recorder(record, camera_profile=platform.camera_profile)
+        stack.callback(recorder.close)
+    loop = ControlLoop(
+        settings,
+        vehicle=args.vehicle,
+        camera=platform.camera,
+        actuator=platform.actuator,
+        policy=policy,
+        clock=clock,
+        link=link,
+        recorder=recorder,
+        stepped=platform.stepped,
+    )
+    return loop, platform, recorder
 
 
 def drive(

@@ -14,8 +14,8 @@ from typing import Any
 
 from phone_side.car.async_logging import queued_logging
 from phone_side.car.control_loop import ControlLoop
-from phone_side.car.drive_cli import add_car_args, open_link, settings_from_args, stop_on_signals
-from phone_side.car.platforms import Platform, PlatformKind, add_platform_args, build_platform
+from phone_side.car.drive_cli import add_car_args, open_car, settings_from_args, stop_on_signals
+from phone_side.car.platforms import Platform, PlatformKind, add_platform_args
 from phone_side.car.recorder import Recorder
 from phone_side.car.teleop import HELP, Teleop, TeleopPolicy, TerminalKeys, read_keys_forever
 from shared import CodriverError, Command, MonotonicClock, add_session_args
@@ -53,24 +53,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         with queued_logging(), contextlib.ExitStack() as stack:
             keys = stack.enter_context(TerminalKeys())
-            platform = build_platform(args, clock, settings.rate_hz)
-            stack.callback(platform.close)
-            link = stack.enter_context(
-                open_link(args, advise=False, jpeg_quality=settings.jpeg_quality)
+            loop, platform, recorder = open_car(
+                stack, args, settings, clock, TeleopPolicy(teleop), advise=False, record=args.out
             )
-            recorder = Recorder(args.out, camera_profile=platform.camera_profile, source="car")
-            stack.callback(recorder.close)
-            loop = ControlLoop(
-                settings,
-                vehicle=args.vehicle,
-                camera=platform.camera,
-                actuator=platform.actuator,
-                policy=TeleopPolicy(teleop),
-                clock=clock,
-                link=link,
-                recorder=recorder,
-                stepped=platform.stepped,
-            )
+            assert recorder is not None  # asked for, so made
             stop = stack.enter_context(stop_on_signals())
 
             def on_key_event(event: str) -> None:

@@ -36,7 +36,6 @@ def fake_car(monkeypatch: pytest.MonkeyPatch) -> list[FakeSim]:
         return adapter.as_platform()
 
     monkeypatch.setattr(drive_cli, "build_platform", build_platform)
-    monkeypatch.setattr(record_cli, "build_platform", build_platform)
     monkeypatch.setattr(drive_cli, "load_policy", lambda settings: FakePolicy())
     return sims
 

@@ -44,7 +44,8 @@ class TrialSettings:
     def to_json(self) -> dict[str, object]:
         """One flat map: the trial's own fields, then the driving ones."""
         own = dataclasses.asdict(self)
-        return {**own, **own.pop("driving")}
+        driving = own.pop("driving")
+        return {**own, **driving}
 
     def changed(self) -> dict[str, object]:
         """The fields that differ from their defaults (a new field leaves old keys alone)."""

@@ -49,3 +49,13 @@ def test_keys_name_only_settings_off_their_defaults() -> None:
     # So a setting added later, at its default, keeps every journal written before it valid.
     settings = replace(BATCH.settings, latency_s=2.0)
     assert settings.changed() == {"scenario": "zigzag", "advisor": "server", "latency_s": 2.0}
+
+
+def test_a_batch_is_keyed_by_its_flat_settings_off_their_defaults() -> None:
+    """The key names each changed setting once, flat, as journals written before the car's
+    settings were gathered into DriveSettings did; unchanged ones are left out."""
+    settings = TrialSettings("zigzag", advisor="server", latency_s=2.0).drive(max_age_s=3.0)
+    assert settings.changed() == {
+        "scenario": "zigzag", "advisor": "server", "latency_s": 2.0, "max_age_s": 3.0,
+    }  # fmt: skip
+    assert "driving" not in settings.to_json() and settings.to_json()["inflight"] == 1
