@@ -4,9 +4,10 @@ same policy exported to ONNX Runtime, in one run.
 
 The loop runs paced in real time, exactly as `codriver-car drive` runs it, with a synthetic
 camera (fresh frames of the policy's camera-profile input size), an actuator that does
-nothing, and a real zenoh link on an isolated session (JPEG encoding and publishing on its
-worker thread, as when driving). Rounds alternate between the runtimes, so both see the same
-machine load; the ratios compare them within this run.
+nothing, and a real zenoh link on an isolated session with a subscriber that stands in for the
+advisor (it never answers), so frames are JPEG-encoded and published on the link's worker
+thread at the advise rate, as when driving. Rounds alternate between the runtimes, so both see
+the same machine load; the ratios compare them within this run.
 
     python -m bench.control_loop [--ticks 300] [--rounds 2] [--rate 30] [--threads 1] [--json]
 """
@@ -32,7 +33,7 @@ from phone_side.car.policy.files import DEFAULT_MODEL_PATH
 from phone_side.car.policy.load import load_policy
 from phone_side.car.settings import DriveSettings
 from phone_side.lab.training.export import export_policy
-from shared import Clock, Mode, MonotonicClock, SessionConfig, open_session
+from shared import Clock, Keys, Mode, MonotonicClock, SessionConfig, open_session, undeclare
 
 PARTS = ("preprocess", "policy", "rest", "tick")
 
@@ -135,10 +136,12 @@ def main() -> int:
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in policies}
     per_round = max(1, args.ticks // args.rounds)
     with open_session(SessionConfig(mode="peer")) as session, ZenohLink(session, "bench") as link:
+        advisor = session.declare_subscriber(Keys().frame("bench"), lambda sample: None)
         for _ in range(args.rounds):
             for name, policy in policies.items():
                 runs[name].append(drive(policy, link, hw, args.rate, per_round))
         frames_published = link.frames_published
+        undeclare(advisor)
     result: dict[str, Any] = {
         "policy": str(DEFAULT_MODEL_PATH.name),
         "onnx_parity_max_abs_diff": parity,

@@ -111,8 +111,7 @@ def add_setting_args(
             options.update(type=item.kind, choices=list(item.kind))
         else:
             options["type"] = item.spec.parse or item.kind
-        if item.spec.metavar:
-            options["metavar"] = item.spec.metavar
+        options["metavar"] = item.spec.metavar or item.spec.unit.upper() or _flag_word(item)
         parser.add_argument(item.flag, **options)
 
 
@@ -154,6 +153,15 @@ def settings_table(cls: type, exclude: Collection[str] = ()) -> str:
             unit = f" {item.spec.unit}" if item.spec.unit and item.default is not None else ""
             rows.append(f"| `{item.flag}` | {item.shown_default}{unit} | {item.spec.help} |")
     return "\n".join(rows) + "\n"
+
+
+def _flag_word(item: Declared) -> str | None:
+    """A metavar from the flag (`--threads` -> THREADS); None for choices (argparse lists them)."""
+    if isinstance(item.kind, tuple) or (
+        isinstance(item.kind, type) and issubclass(item.kind, enum.Enum)
+    ):
+        return None
+    return item.flag.removeprefix("--").replace("-", "_").upper()
 
 
 def _help(item: Declared) -> str:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from phone_side.car.settings import DriveSettings
-from shared import setting
+from shared import DEFAULT_PREFIX, setting
 
 AdvisorKind = Literal["none", "server", "fixed"]
 
@@ -23,7 +23,7 @@ class TrialSettings:
         0.0, "advisor latency in simulation time", unit="s", flag="--latency"
     )
     error_rate: float = setting(0.0, "chance an answer is flipped to a wrong one", metavar="P")
-    key_prefix: str = "codriver"  # the advisor's; each started advisor gets its own
+    key_prefix: str = DEFAULT_PREFIX  # the advisor's; each started advisor gets its own
     fixed_command: str | None = None  # advisor "fixed": this instruction for every frame
     driving: DriveSettings = field(default_factory=DriveSettings)
 
