@@ -22,7 +22,7 @@ from phone_side.lab.sim import cli as sim_cli
 from phone_side.lab.sim import collect
 from phone_side.lab.sim.platform import SIM
 from phone_side.lab.training import export_cli, train_cli
-from shared import missing_extra
+from shared import missing_extra, missing_for
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,8 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     drive_cli.register(subparsers, platforms=[SIM], default="sim")
     record_cli.register(subparsers, platforms=[SIM], default="sim")
+    car_commands = set(subparsers.choices)
     for lab_command in (demo, eval_cli, sim_cli, collect, train_cli, export_cli, openbot_import):
         lab_command.register(subparsers)
+    for name, command in subparsers.choices.items():
+        command.set_defaults(extra=None if name in car_commands else "lab")
     return parser
 
 
@@ -54,6 +57,13 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    missing = missing_for(args.extra) if args.extra else []
+    if missing:  # a lab command on a car install, say: one line, before anything starts
+        print(
+            f"codriver-car {args.command}: error: it is a lab command, and this install lacks "
+            f"{', '.join(missing)}: pip install 'codriver[{args.extra}]'"
+        )
+        return 2
     try:
         return int(args.func(args))
     except ModuleNotFoundError as err:  # a command this install has not the packages for

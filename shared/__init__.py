@@ -8,7 +8,7 @@ from shared.clock import Clock, ManualClock, MonotonicClock
 from shared.codec import MAX_MESSAGE_BYTES, decode, decode_as, encode
 from shared.commands import Command
 from shared.errors import CodriverError, ConfigError, ProtocolError
-from shared.extras import missing_extra
+from shared.extras import missing_extra, missing_for
 from shared.jpeg import InvalidImage, decode_jpeg, encode_jpeg
 from shared.keys import DEFAULT_PREFIX, Keys, is_valid_id
 from shared.messages import (
@@ -79,6 +79,7 @@ __all__ = [
     "has_subscribers",
     "is_valid_id",
     "missing_extra",
+    "missing_for",
     "open_session",
     "session_config_from_args",
     "setting",

@@ -4,13 +4,13 @@ in pyproject.toml)."""
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, requires
+from importlib.metadata import PackageNotFoundError, distribution, requires
 
 import pytest
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 
-from shared.extras import EXTRA_OF
+from shared.extras import EXTRA_OF, missing_for
 
 SERVER_AND_LAB = {"fastapi", "uvicorn", "openai", "pybullet", "gymnasium", "matplotlib"}
 
@@ -85,3 +85,22 @@ def test_a_command_missing_a_package_says_which_extra_in_one_line(
         "codriver-car sim: error: pybullet is not installed here; it comes with "
         "pip install 'codriver[lab]'"
     )
+
+
+def test_what_an_extra_lacks_is_read_from_the_installed_metadata(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shared.extras
+    from phone_side.cli import main
+
+    assert missing_for("lab") == []  # this machine has everything
+
+    def without_pybullet(name: str) -> object:
+        if name == "pybullet":
+            raise PackageNotFoundError(name)
+        return distribution(name)
+
+    monkeypatch.setattr(shared.extras, "distribution", without_pybullet)
+    assert missing_for("lab") == ["pybullet"] and missing_for("car") == []
+    assert main(["demo"]) == 2  # refused before any advisor process starts
+    assert "lacks pybullet: pip install 'codriver[lab]'" in capsys.readouterr().out

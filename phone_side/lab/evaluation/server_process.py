@@ -15,12 +15,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 
+from shared import CodriverError
+
 log = logging.getLogger(__name__)
 
 READY_MARKER = "advisor ready"
 
 
-class ServerProcessError(RuntimeError):
+class ServerProcessError(CodriverError, RuntimeError):
     """The advisor process did not start, or died; the message ends with its last output."""
 
 
