@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the lab: demo, evaluate, simulate, collect, train and export the policy.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log at DEBUG level")
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    subparsers = parser.add_subparsers(dest="subcommand", metavar="COMMAND", required=True)
     drive_cli.register(subparsers, platforms=[SIM], default="sim")
     record_cli.register(subparsers, platforms=[SIM], default="sim")
     car_commands = set(subparsers.choices)
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     missing = missing_for(args.extra) if args.extra else []
     if missing:  # a lab command on a car install, say: one line, before anything starts
         print(
-            f"codriver-car {args.command}: error: it is a lab command, and this install lacks "
+            f"codriver-car {args.subcommand}: error: it is a lab command, and this install lacks "
             f"{', '.join(missing)}: pip install 'codriver[{args.extra}]'"
         )
         return 2
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         message = missing_extra(err)
         if message is None:
             raise
-        print(f"codriver-car {args.command}: error: {message}")
+        print(f"codriver-car {args.subcommand}: error: {message}")
         return 2
 
 

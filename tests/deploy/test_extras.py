@@ -104,3 +104,13 @@ def test_what_an_extra_lacks_is_read_from_the_installed_metadata(
     assert missing_for("lab") == ["pybullet"] and missing_for("car") == []
     assert main(["demo"]) == 2  # refused before any advisor process starts
     assert "lacks pybullet: pip install 'codriver[lab]'" in capsys.readouterr().out
+
+
+def test_the_refusal_names_the_command_even_one_with_a_command_flag(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from phone_side.cli import main
+
+    monkeypatch.setattr("phone_side.cli.missing_for", lambda extra: ["pybullet"])
+    assert main(["eval", "--scenario", "zigzag", "--advisor", "fixed", "--command", "LEFT"]) == 2
+    assert capsys.readouterr().out.startswith("codriver-car eval: error: it is a lab command")
