@@ -179,4 +179,6 @@ def _value_kind(hint: Any) -> Any:
         hint = inner[0]
     if typing.get_origin(hint) is typing.Literal:
         return typing.get_args(hint)
+    if hint is bool:  # type=bool would read "False" as true
+        raise TypeError("a setting may not be a bool; declare a Literal of its choices")
     return hint
