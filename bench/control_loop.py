@@ -60,6 +60,9 @@ class NullActuator:
     def apply(self, steering: float, throttle: float) -> None:
         pass
 
+    def halt(self) -> None:
+        pass
+
     def close(self) -> None:
         pass
 

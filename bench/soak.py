@@ -110,6 +110,9 @@ def drive_cars(
         def apply(self, steering: float, throttle: float) -> None:
             pass
 
+        def halt(self) -> None:
+            pass
+
         def close(self) -> None:
             pass
 

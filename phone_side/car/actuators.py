@@ -13,6 +13,11 @@ class Actuator(Protocol):
         """steering in [-1, 1] (positive turns right), throttle in [0, 1]; never blocks."""
         ...
 
+    def halt(self) -> None:
+        """Stand still now; may be called from any thread (the hang guard's) while `apply`
+        is stuck elsewhere, and proves nothing about the loop (no heartbeat)."""
+        ...
+
     def close(self) -> None:
         """Bring the vehicle to a standstill and release the hardware."""
         ...
@@ -31,6 +36,10 @@ class DryRunActuator:
         self.applied += 1
         level = logging.INFO if self.applied % self._every == 1 else logging.DEBUG
         log.log(level, "dry-run: steering %+.3f throttle %.3f", steering, throttle)
+
+    def halt(self) -> None:
+        self.last = (0.0, 0.0)
+        log.warning("dry-run: halted")
 
     def close(self) -> None:
         self.last = (0.0, 0.0)

@@ -28,7 +28,7 @@ from phone_side.car.cameras import Camera, CameraFrame
 from phone_side.car.instruction_cache import Held, InstructionCache
 from phone_side.car.rate import RateKeeper, RateMeter
 from phone_side.car.settings import DriveSettings
-from phone_side.car.watchdog import Watchdog
+from phone_side.car.watchdog import HangGuard, Watchdog
 from shared import (
     Clock,
     Command,
@@ -320,6 +320,9 @@ class ControlLoop:
         t_start_ns = time.perf_counter_ns()
         inputs = self.update()
         decision, times = self.step(inputs)
+        if self.watchdog.stopped and decision.mode is not Mode.STOPPED:
+            # A stop latched while the tick computed (the hang guard's) wins over its result.
+            decision = Decision(Mode.STOPPED, 0.0, 0.0, None, self.watchdog.reasons)
         self.publish(inputs, decision)
         self.rate.tick(inputs.now_ns)
         self.ticks += 1
@@ -343,12 +346,30 @@ class ControlLoop:
         on_tick: Callable[[TickReport], None] | None = None,
     ) -> int:
         """Tick at the settings' rate on the wall clock until `stop` is set, `max_ticks` ticks
-        ran, or `until()` holds; missed deadlines go to the watchdog. Returns the ticks run."""
+        ran, or `until()` holds; missed deadlines go to the watchdog, and a tick that runs as
+        long as that many deadlines is stopped from outside by a HangGuard. Returns the ticks
+        run."""
+        limit = self.watchdog.max_missed_deadlines
+        if limit == 0:
+            return self._run(stop, max_ticks, until, on_tick, None)
+        with HangGuard(self.watchdog, self.actuator.halt, limit * self._tick_ns / 1e9) as guard:
+            return self._run(stop, max_ticks, until, on_tick, guard)
+
+    def _run(
+        self,
+        stop: threading.Event,
+        max_ticks: int | None,
+        until: Callable[[], bool] | None,
+        on_tick: Callable[[TickReport], None] | None,
+        guard: HangGuard | None,
+    ) -> int:
         keeper = RateKeeper(self.settings.rate_hz)
         ran = 0
         last_lag_log_s = 0.0
         while not stop.is_set() and (max_ticks is None or ran < max_ticks):
             report = self.tick()
+            if guard is not None:
+                guard.tick_finished()
             ran += 1
             if on_tick is not None:
                 on_tick(report)

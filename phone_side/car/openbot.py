@@ -2,12 +2,16 @@
 
 Serial 115200 8N1, ASCII lines ending in `\\n`:
 - car -> board: `c<left>,<right>` motor command (each -255..255), `h<ms>` heartbeat timeout
-  (sent every `heartbeat_every_s`; the board stops when it hears nothing for `<ms>`), `f` asks
-  for the robot type and features.
+  (sent every `heartbeat_every_s` while the control loop is alive; the board stops when it
+  hears nothing for `<ms>`), `f` asks for the robot type and features.
 - board -> car: `v<volts>...`, `w<rpmL>,<rpmR>`, `f<features>` and others; parsed and logged.
 
 All serial I/O runs on two background threads, so `apply` only stores the newest command.
-The mappings are documented in docs/car.md.
+The heartbeat is the board's proof that the loop lives, so the writer sends it only while
+`apply` was called within `live_within_s`: a loop that hangs stops the heartbeat, and the
+firmware's own timeout stops the motors even if this process can do nothing more. `halt`
+(from any thread) commands a standstill without proving anything. The mappings are documented
+in docs/car.md.
 """
 
 from __future__ import annotations
@@ -98,13 +102,20 @@ class OpenBotActuator:
         body: Body = "rc",
         heartbeat_ms: int = 750,
         heartbeat_every_s: float = 0.25,
+        live_within_s: float = 0.2,
     ) -> None:
         if body not in BODIES:
             raise ValueError(f"body must be one of {BODIES}, got {body!r}")
+        if live_within_s <= 0:
+            raise ValueError("live_within_s must be > 0")
         self._port = port
         self._mapping = MAPPINGS[body]
         self._heartbeat = f"h{heartbeat_ms}\n".encode()
         self._heartbeat_every_s = heartbeat_every_s
+        self._live_within_s = live_within_s
+        self._last_apply_s: float | None = None  # monotonic; None until the loop's first apply
+        self.heartbeats_withheld = 0
+        self._beating = True
         self.board = BoardState()
         self._lock = threading.Lock()
         self._wanted: tuple[int, int] = (0, 0)
@@ -121,7 +132,15 @@ class OpenBotActuator:
         self._reader.start()
 
     def apply(self, steering: float, throttle: float) -> None:
-        wanted = self._mapping(steering, throttle)
+        """The loop's command; calling it is also what keeps the heartbeat going."""
+        self._command(self._mapping(steering, throttle))
+        self._last_apply_s = time.monotonic()
+
+    def halt(self) -> None:
+        """Stand still now (any thread); unlike `apply`, this keeps no heartbeat alive."""
+        self._command((0, 0))
+
+    def _command(self, wanted: tuple[int, int]) -> None:
         with self._lock:
             changed = wanted != self._wanted
             self._wanted = wanted
@@ -151,8 +170,22 @@ class OpenBotActuator:
                 self._sent = wanted
             now_s = time.monotonic()
             if now_s >= next_heartbeat_s:  # on its own schedule, however busy the commands
-                self._write(self._heartbeat)
+                alive = self._loop_alive(now_s)
+                if alive:
+                    self._write(self._heartbeat)
+                else:
+                    self.heartbeats_withheld += 1
+                if alive != self._beating:
+                    self._beating = alive
+                    if alive:
+                        log.info("control loop applying again: heartbeat resumed")
+                    else:
+                        log.warning("control loop silent: heartbeat withheld, the board stops")
                 next_heartbeat_s = max(next_heartbeat_s + self._heartbeat_every_s, now_s)
+
+    def _loop_alive(self, now_s: float) -> bool:
+        last = self._last_apply_s
+        return last is not None and now_s - last <= self._live_within_s
 
     def _write(self, line: bytes) -> None:
         try:

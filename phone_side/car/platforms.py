@@ -106,7 +106,10 @@ def build_platform(args: argparse.Namespace, clock: Clock, rate_hz: float) -> Pl
     camera = OpenCVCamera(args.camera, clock)
     try:
         if args.platform == "openbot":
-            actuator: Actuator = OpenBotActuator(open_serial(args.serial), body=args.body)
+            # The heartbeat stops when the loop has applied nothing for three periods.
+            actuator: Actuator = OpenBotActuator(
+                open_serial(args.serial), body=args.body, live_within_s=max(0.1, 3.0 / rate_hz)
+            )
         else:
             actuator = DryRunActuator(rate_hz)
     except BaseException:

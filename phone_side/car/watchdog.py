@@ -5,6 +5,8 @@ Stop reasons:
 - `deadline`: the loop missed its deadline `max_missed_deadlines` times in a row; latched
   until a resume (a loop that cannot keep time must not drive off again by itself). 0 turns
   this off (the simulator, whose time advances per tick, so a late tick harms nothing).
+- `hung`: a tick has not finished within that many periods (a stuck policy or camera read);
+  judged by `HangGuard` from its own thread, which also halts the actuator; latched.
 - `camera_stall`: the newest camera frame is older than `camera_stall_s`, or there is none yet;
   clears by itself as soon as fresh frames arrive.
 A resume clears the latched reasons only; a stalled camera still keeps the car stopped.
@@ -13,10 +15,13 @@ A resume clears the latched reasons only; a stalled camera still keeps the car s
 from __future__ import annotations
 
 import logging
+import threading
+import time
+from collections.abc import Callable
 
 log = logging.getLogger(__name__)
 
-STOP_REASONS = ("stop", "deadline", "camera_stall")
+STOP_REASONS = ("stop", "deadline", "hung", "camera_stall")
 
 
 class Watchdog:
@@ -30,6 +35,7 @@ class Watchdog:
         self.max_missed_deadlines = max_missed_deadlines
         self.camera_stall_s = camera_stall_s
         self._camera_stall_ns = round(camera_stall_s * 1e9)
+        self._lock = threading.Lock()  # the hang guard latches from its own thread
         self._latched: set[str] = set()
         self._camera_stalled = True  # no frame seen yet
         self._missed_in_row = 0
@@ -62,17 +68,71 @@ class Watchdog:
         if limit and self._missed_in_row >= limit:
             self._latch("deadline", f"{self._missed_in_row} deadlines missed in a row")
 
+    def note_hung(self, running_s: float) -> None:
+        """A tick has run `running_s` without finishing (from the hang guard's thread)."""
+        self._latch("hung", f"a tick has not finished for {running_s:.2f} s")
+
     def stop(self, reason: str = "") -> None:
         self._latch("stop", f"stop command {reason!r}" if reason else "stop command")
 
     def resume(self) -> None:
-        if self._latched:
-            log.info("resume: clearing %s", ", ".join(sorted(self._latched)))
-        self._latched.clear()
-        self._missed_in_row = 0
+        with self._lock:
+            if self._latched:
+                log.info("resume: clearing %s", ", ".join(sorted(self._latched)))
+            self._latched.clear()
+            self._missed_in_row = 0
 
     def _latch(self, reason: str, message: str) -> None:
-        if reason not in self._latched:
+        with self._lock:
+            if reason in self._latched:
+                return
             self._latched.add(reason)
             self.trips[reason] += 1
-            log.warning("watchdog stop: %s", message)
+        log.warning("watchdog stop: %s", message)
+
+
+class HangGuard:
+    """Watches the paced loop from outside: when no tick has finished for `limit_s` (counted
+    from the last one that did), it latches `hung` in the watchdog and calls `halt` once, so a
+    tick stuck in the policy or a camera read cannot leave the car on its last command.
+
+    The guard only ever stops the car; it never tells hardware that all is well (that is the
+    loop's own `apply`). Timing starts at the first finished tick, so start-up is not judged.
+    """
+
+    def __init__(self, watchdog: Watchdog, halt: Callable[[], None], limit_s: float) -> None:
+        if limit_s <= 0:
+            raise ValueError("limit_s must be > 0")
+        self._watchdog = watchdog
+        self._halt = halt
+        self.limit_s = limit_s
+        self._last_s: float | None = None
+        self._tripped = False
+        self.trips = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="hang-guard", daemon=True)
+
+    def tick_finished(self) -> None:
+        """Called by the loop after every tick."""
+        self._last_s = time.monotonic()
+        self._tripped = False
+
+    def __enter__(self) -> HangGuard:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self.limit_s / 4):
+            last = self._last_s
+            if last is None or self._tripped:
+                continue
+            running_s = time.monotonic() - last
+            if running_s > self.limit_s:
+                self._tripped = True
+                self.trips += 1
+                self._watchdog.note_hung(running_s)
+                self._halt()

@@ -3,6 +3,8 @@ simulator that ends each episode after a few steps."""
 
 from __future__ import annotations
 
+import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,9 +82,13 @@ class FakeCamera:
 class RecordingActuator:
     def __init__(self) -> None:
         self.applied: list[tuple[float, float]] = []
+        self.halts: list[float] = []  # monotonic time of each halt()
 
     def apply(self, steering: float, throttle: float) -> None:
         self.applied.append((steering, throttle))
+
+    def halt(self) -> None:
+        self.halts.append(time.monotonic())
 
     def close(self) -> None:
         pass
@@ -161,3 +167,26 @@ class FakeSim:
 
     def close(self) -> None:
         pass
+
+
+class LiveCamera(FakeCamera):
+    """A camera whose newest frame is always fresh: each `latest()` captures one."""
+
+    def latest(self) -> CameraFrame | None:
+        return self.capture()
+
+
+class HangingPolicy(FakePolicy):
+    """A FakePolicy whose `hang_at`-th call blocks until `release` is set (a stuck tick)."""
+
+    def __init__(self, hang_at: int) -> None:
+        super().__init__()
+        self.hang_at = hang_at
+        self.hanging = threading.Event()
+        self.release = threading.Event()
+
+    def act(self, image_rgb: np.ndarray, instruction: Command | None) -> FakeAction:
+        if len(self.calls) + 1 == self.hang_at:
+            self.hanging.set()
+            self.release.wait(10.0)
+        return super().act(image_rgb, instruction)

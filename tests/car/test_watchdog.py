@@ -38,7 +38,7 @@ def test_camera_stall_clears_itself_latched_reasons_need_resume() -> None:
     assert watchdog.reasons == ("camera_stall",)
     watchdog.note_camera(510 * MS, 500 * MS)
     assert not watchdog.stopped
-    assert watchdog.trips == {"stop": 1, "deadline": 1, "camera_stall": 1}
+    assert watchdog.trips == {"stop": 1, "deadline": 1, "hung": 0, "camera_stall": 1}
 
 
 def test_deadline_check_can_be_off() -> None:
@@ -69,10 +69,11 @@ def test_rate_keeper_reports_lag_and_does_not_burst() -> None:
 
 
 class SlowPolicy:
-    """Takes longer than a tick: the paced loop misses every deadline."""
+    """Takes longer than a tick (not so long that it counts as hung): the paced loop misses
+    every deadline."""
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None) -> FakeAction:
-        time.sleep(0.03)
+        time.sleep(0.015)
         return FakeAction(0.0, 0.5, Command.MIDDLE)
 
 
@@ -81,7 +82,7 @@ def test_loop_that_cannot_keep_time_stops_the_car() -> None:
     camera = FakeCamera(clock)
     actuator = RecordingActuator()
     loop = ControlLoop(
-        DriveSettings(rate_hz=100.0, max_missed_deadlines=3),
+        DriveSettings(rate_hz=100.0, max_missed_deadlines=4),
         vehicle=VEHICLE,
         camera=camera,
         actuator=actuator,
@@ -92,7 +93,7 @@ def test_loop_that_cannot_keep_time_stops_the_car() -> None:
     def capture(report: TickReport) -> None:
         camera.capture()
 
-    loop.run(threading.Event(), max_ticks=8, on_tick=capture)
+    loop.run(threading.Event(), max_ticks=10, on_tick=capture)
     assert loop.watchdog.reasons[:1] == ("deadline",)
     assert loop.last is not None and loop.last.decision.mode is Mode.STOPPED
     assert actuator.applied[-1] == (0.0, 0.0)

@@ -227,6 +227,9 @@ class NullActuator:
     def apply(self, steering: float, throttle: float) -> None:
         self.last = (steering, throttle)
 
+    def halt(self) -> None:
+        self.last = (0.0, 0.0)
+
     def close(self) -> None:
         pass
 

@@ -98,6 +98,9 @@ class _SimActuator:
     def apply(self, steering: float, throttle: float) -> None:
         self._platform.drive(steering, throttle)
 
+    def halt(self) -> None:
+        """Nothing to do: the simulated car moves only when the loop steps it."""
+
     def close(self) -> None:
         """Nothing to bring to a standstill; the simulator is closed by its platform."""
 
