@@ -167,7 +167,9 @@ class ControlLoop:
         self.link = link
         self.recorder = recorder
         self._split_policy = policy if isinstance(policy, SplitPolicy) else None
-        self.cache = InstructionCache(vehicle, clock, max_age_s=settings.max_age_s)
+        self.cache = InstructionCache(
+            vehicle, clock, max_age_s=settings.max_age_s, max_send_hz=settings.rate_hz
+        )
         self.watchdog = Watchdog(
             max_missed_deadlines=settings.missed_deadlines_limit(stepped=stepped),
             camera_stall_s=settings.camera_stall_s,

@@ -1,8 +1,13 @@
 """The instruction cache: which advisor command the car may use right now, judged on its clock.
 
-Rules (design brief section 3):
+Rules (design brief section 3, docs/protocol.md):
 - accept an Instruction only if it is for this vehicle, names a `(frame_seq, t_capture_ns)` this
   car published within the recent window, and answers a frame newer than the one in use;
+- an answer to frame N frees the in-flight slot of N and of every older frame still waiting: a
+  server may drop superseded frames without answering them, and an answer to an older frame
+  could not be used any more anyway;
+- the window is the max age: an answer that comes when its frame has left it is `late`, counted
+  and logged as such and never used (the car did send that frame; it is not a forgery);
 - reject everything else and count it by reason (wrong_vehicle, unknown_frame, older_frame,
   malformed);
 - age = clock now - t_capture_ns; an instruction older than max_age is never used;
@@ -17,15 +22,16 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 from dataclasses import dataclass
 
 from shared import Clock, Command, Instruction, ProtocolError, decode_as
 
 log = logging.getLogger(__name__)
 
-REJECT_REASONS = ("wrong_vehicle", "unknown_frame", "older_frame", "malformed")
-# More frames than any sane advise rate produces within a window; bounds memory under abuse.
-MAX_REMEMBERED_FRAMES = 1024
+REJECT_REASONS = ("wrong_vehicle", "unknown_frame", "late", "older_frame", "malformed")
+# The car sends at most one frame per control tick; memory for a window at this rate.
+MAX_SEND_HZ = 100.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,35 +50,63 @@ class SentFrames:
     """The frames this car published within the recent window, and which are still unanswered.
 
     Keyed by the exact `(seq, t_capture_ns)` pair, so an instruction naming a frame we never
-    sent, or one we sent long ago (a replay), is recognised as unknown.
+    sent is recognised as unknown. Frames leave in send order (seq and capture time both
+    increase); what left is summed up by the first and the newest forgotten frame, so an answer
+    to one of them is known as late, not taken for a forgery (a forgery inside those ranges
+    counts as late too; neither is ever used). `max_send_hz` sizes the memory
+    so that the count never cuts a frame out before the window does.
     """
 
-    def __init__(self, window_ns: int, max_frames: int = MAX_REMEMBERED_FRAMES) -> None:
+    def __init__(self, window_ns: int, max_send_hz: float = MAX_SEND_HZ) -> None:
         if window_ns <= 0:
             raise ValueError("window_ns must be > 0")
+        if max_send_hz <= 0:
+            raise ValueError("max_send_hz must be > 0")
         self.window_ns = window_ns
         self._answered: collections.OrderedDict[tuple[int, int], bool] = collections.OrderedDict()
-        self._max_frames = max_frames
+        self._max_frames = math.ceil(window_ns / 1e9 * max_send_hz) + 1
+        self._first: tuple[int, int] | None = None
+        self._newest_forgotten: tuple[int, int] | None = None
 
     def note_sent(self, seq: int, t_capture_ns: int) -> None:
         self._answered[(seq, t_capture_ns)] = False
+        if self._first is None:
+            self._first = (seq, t_capture_ns)
         while len(self._answered) > self._max_frames:
-            self._answered.popitem(last=False)
+            self._forget()
 
     def prune(self, now_ns: int) -> None:
         """Forget frames captured more than a window ago (they are in send order)."""
         while self._answered:
-            (_, t_capture_ns), _ = next(iter(self._answered.items()))
+            _, t_capture_ns = next(iter(self._answered))
             if now_ns - t_capture_ns <= self.window_ns:
                 break
-            self._answered.popitem(last=False)
+            self._forget()
+
+    def forget_all(self) -> None:
+        while self._answered:
+            self._forget()
+
+    def _forget(self) -> None:
+        self._newest_forgotten, _ = self._answered.popitem(last=False)
 
     def knows(self, seq: int, t_capture_ns: int) -> bool:
         return (seq, t_capture_ns) in self._answered
 
-    def mark_answered(self, seq: int, t_capture_ns: int) -> None:
-        if (seq, t_capture_ns) in self._answered:
-            self._answered[(seq, t_capture_ns)] = True
+    def forgot(self, seq: int, t_capture_ns: int) -> bool:
+        """The pair lies among the frames sent and since forgotten (between the first and the
+        newest forgotten one, in both seq and capture time)."""
+        first, newest = self._first, self._newest_forgotten
+        if first is None or newest is None:
+            return False
+        return first[0] <= seq <= newest[0] and first[1] <= t_capture_ns <= newest[1]
+
+    def mark_answered(self, seq: int) -> None:
+        """Free frame `seq` and every older one still waiting."""
+        for key in self._answered:
+            if key[0] > seq:
+                break
+            self._answered[key] = True
 
     def unanswered(self, now_ns: int, timeout_ns: int) -> int:
         """Frames still waiting for an answer; one older than `timeout_ns` stops counting."""
@@ -92,15 +126,16 @@ class InstructionCache:
         clock: Clock,
         *,
         max_age_s: float,
-        window_s: float | None = None,
+        max_send_hz: float = MAX_SEND_HZ,
     ) -> None:
         if max_age_s <= 0:
             raise ValueError("max_age_s must be > 0")
         self.vehicle = vehicle
         self.clock = clock
         self.max_age_ns = round(max_age_s * 1e9)
+        self.max_send_hz = max_send_hz
         # Remember sent frames for as long as an answer to them could still be used.
-        self.sent = SentFrames(round((window_s if window_s is not None else max_age_s) * 1e9))
+        self.sent = SentFrames(self.max_age_ns, max_send_hz)
         self.rejected: collections.Counter[str] = collections.Counter(
             {r: 0 for r in REJECT_REASONS}
         )
@@ -110,9 +145,10 @@ class InstructionCache:
         self._logged_causes: set[str] = set()
 
     def clear(self) -> None:
-        """Forget the instruction in use and the frames sent (a new episode); counters stay."""
+        """Forget the instruction in use and the frames in flight (a new episode); counters
+        stay, and answers to the frames of earlier episodes are still known as late."""
         self._held = None
-        self.sent = SentFrames(self.sent.window_ns)
+        self.sent.forget_all()
 
     def note_sent(self, seq: int, t_capture_ns: int) -> None:
         """Record a frame handed to the link, before it can possibly be answered."""
@@ -132,10 +168,14 @@ class InstructionCache:
         self.sent.prune(now_ns)
         if instruction.vehicle != self.vehicle:
             return self._reject("wrong_vehicle", f"instruction for vehicle {instruction.vehicle!r}")
-        if not self.sent.knows(instruction.frame_seq, instruction.t_capture_ns):
+        seq, t_capture_ns = instruction.frame_seq, instruction.t_capture_ns
+        if not self.sent.knows(seq, t_capture_ns):
+            if self.sent.forgot(seq, t_capture_ns):
+                return self._late(now_ns - t_capture_ns)
             return self._reject("unknown_frame", "instruction names a frame this car did not send")
-        # Any answer to a frame we sent proves the advisor alive and frees its in-flight slot.
-        self.sent.mark_answered(instruction.frame_seq, instruction.t_capture_ns)
+        # Any answer to a frame we sent proves the advisor alive and frees its in-flight slot,
+        # and those of the older frames still waiting (a server may drop superseded frames).
+        self.sent.mark_answered(seq)
         self.last_answer_ns = now_ns
         if self._held is not None and instruction.frame_seq <= self._held.frame_seq:
             return self._reject(
@@ -158,6 +198,13 @@ class InstructionCache:
         now_ns = self.clock.now_ns()
         self.sent.prune(now_ns)
         return self.sent.unanswered(now_ns, self.max_age_ns)
+
+    def _late(self, age_ns: int) -> bool:
+        return self._reject(
+            "late",
+            f"instruction came {age_ns / 1e9:.2f} s after its frame's capture, over the max age "
+            f"{self.max_age_ns / 1e9:.2f} s",
+        )
 
     def _reject(self, reason: str, message: str, cause: str = "") -> bool:
         self.rejected[reason] += 1

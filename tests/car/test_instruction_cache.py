@@ -16,8 +16,8 @@ MAX_AGE_S = 1.0
 MS = 1_000_000
 
 
-def make_cache(clock: ManualClock, window_s: float | None = None) -> InstructionCache:
-    return InstructionCache(VEHICLE, clock, max_age_s=MAX_AGE_S, window_s=window_s)
+def make_cache(clock: ManualClock) -> InstructionCache:
+    return InstructionCache(VEHICLE, clock, max_age_s=MAX_AGE_S)
 
 
 def test_accepts_an_answer_to_a_sent_frame() -> None:
@@ -82,13 +82,44 @@ def test_stale_instruction_is_never_used() -> None:
     assert cache.current() is None
 
 
-def test_replay_after_the_window_is_unknown() -> None:
+def test_an_answer_after_the_window_is_late_not_forged() -> None:
     clock = ManualClock()
     cache = make_cache(clock)
     cache.note_sent(1, 0)
-    clock.advance_s(MAX_AGE_S + 0.001)
+    cache.note_sent(2, 10 * MS)
+    clock.advance_s(MAX_AGE_S + 0.02)
     assert not cache.offer(instruction_for(1, 0))
-    assert cache.rejected["unknown_frame"] == 1
+    assert not cache.offer(instruction_for(2, 10 * MS))
+    assert not cache.offer(instruction_for(3, 10 * MS))  # never sent
+    assert not cache.offer(instruction_for(1, 20 * MS))  # outside what was sent
+    assert cache.rejected["late"] == 2
+    assert cache.rejected["unknown_frame"] == 2
+    assert cache.current() is None
+
+
+@pytest.mark.parametrize("max_age_s", [0.3, 30.0, 300.0])
+def test_the_window_covers_the_max_age_at_the_fastest_send_rate(max_age_s: float) -> None:
+    clock = ManualClock()
+    cache = InstructionCache(VEHICLE, clock, max_age_s=max_age_s, max_send_hz=30.0)
+    sends = round(max_age_s * 30)
+    for seq in range(1, sends + 1):
+        cache.note_sent(seq, clock.now_ns())
+        clock.advance_s(1 / 30)
+    clock.advance_s(max_age_s - sends / 30)  # the first frame is exactly max age old now
+    assert cache.offer(instruction_for(1, 0, Command.RIGHT))
+
+
+def test_an_answer_frees_every_older_frame_in_flight() -> None:
+    """A server that drops superseded frames answers only the newest: the slots of the
+    frames it dropped are free as soon as that answer comes, not at max age."""
+    clock = ManualClock()
+    cache = make_cache(clock)
+    for seq in (1, 2, 3, 4):
+        cache.note_sent(seq, clock.now_ns())
+        clock.advance_ns(30 * MS)
+    assert cache.unanswered() == 4
+    assert cache.offer(instruction_for(3, 60 * MS, Command.LEFT))
+    assert cache.unanswered() == 1  # only frame 4, sent after the one answered
 
 
 def test_nil_command_refreshes_liveness_only() -> None:
@@ -110,9 +141,9 @@ def test_answers_free_inflight_slots_and_old_frames_stop_counting() -> None:
     cache.note_sent(1, 0)
     cache.note_sent(2, 0)
     assert cache.unanswered() == 2
-    cache.offer(instruction_for(2, 0))
+    cache.offer(instruction_for(1, 0))
     assert cache.unanswered() == 1
-    cache.offer(instruction_for(1, 0))  # rejected as older, but it still answers frame 1
+    cache.offer(instruction_for(2, 0))
     assert cache.unanswered() == 0
     cache.note_sent(3, clock.now_ns())
     clock.advance_s(MAX_AGE_S + 0.001)  # a dead advisor must not block sending forever
@@ -140,6 +171,7 @@ def test_clear_forgets_the_episode() -> None:
     cache.clear()
     assert cache.current() is None
     assert not cache.offer(instruction_for(1, 0))
+    assert cache.rejected["late"] == 1  # a frame of the episode before: sent, but gone
 
 
 commands = st.sampled_from([Command.LEFT, Command.MIDDLE, Command.RIGHT, None])
@@ -148,13 +180,14 @@ commands = st.sampled_from([Command.LEFT, Command.MIDDLE, Command.RIGHT, None])
 class CacheMachine(RuleBasedStateMachine):
     """A model written straight from the issue's rules, run against the cache."""
 
-    @initialize(window_extra_s=st.sampled_from([0.0, 0.5]))
-    def setup(self, window_extra_s: float) -> None:
+    @initialize()
+    def setup(self) -> None:
         self.clock = ManualClock(1_000 * MS)
-        self.window_ns = round((MAX_AGE_S + window_extra_s) * 1e9)
-        self.cache = make_cache(self.clock, window_s=MAX_AGE_S + window_extra_s)
+        self.window_ns = round(MAX_AGE_S * 1e9)
+        self.cache = make_cache(self.clock)
         self.sent: list[tuple[int, int]] = []
         self.seq = 0
+        self.answered_upto = 0  # the newest frame answered (any answer frees the older ones)
         self.in_use: tuple[int, int, Command] | None = None  # newest accepted commanded frame
 
     def _known(self, seq: int, t_capture_ns: int) -> bool:
@@ -162,15 +195,17 @@ class CacheMachine(RuleBasedStateMachine):
         return (seq, t_capture_ns) in self.sent and recent
 
     def _offer_and_check(self, seq: int, t_ns: int, command: Command | None, vehicle: str) -> None:
-        expect = (
-            vehicle == VEHICLE
-            and self._known(seq, t_ns)
-            and (self.in_use is None or seq > self.in_use[0])
-        )
+        known = vehicle == VEHICLE and self._known(seq, t_ns)
+        expect = known and (self.in_use is None or seq > self.in_use[0])
+        before = dict(self.cache.rejected)
         accepted = self.cache.offer(instruction_for(seq, t_ns, command, vehicle))
         assert accepted == expect
+        if known:
+            self.answered_upto = max(self.answered_upto, seq)
         if accepted and command is not None:
             self.in_use = (seq, t_ns, command)
+        if vehicle == VEHICLE and (seq, t_ns) in self.sent and not known:
+            assert self.cache.rejected["late"] == before["late"] + 1  # sent, left the window
 
     @rule()
     def send(self) -> None:
@@ -205,6 +240,16 @@ class CacheMachine(RuleBasedStateMachine):
         before = self.cache.rejected["malformed"]
         assert not self.cache.offer_payload(payload)
         assert self.cache.rejected["malformed"] == before + 1
+
+    @invariant()
+    def unanswered_counts_the_frames_after_the_newest_answer(self) -> None:
+        now_ns = self.clock.now_ns()
+        waiting = [
+            seq
+            for seq, t_ns in self.sent
+            if seq > self.answered_upto and now_ns - t_ns <= self.window_ns
+        ]
+        assert self.cache.unanswered() == len(waiting)
 
     @invariant()
     def command_in_use_answers_the_newest_accepted_frame_and_is_fresh(self) -> None:

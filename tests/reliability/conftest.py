@@ -100,7 +100,6 @@ class SimCar:
             clock=self.clock,
             link=self.link,
         )
-        self.platform.reset(0)
         self.log = TickLog()
         self.episodes = 1
         self.error: BaseException | None = None
@@ -120,6 +119,9 @@ class SimCar:
             self.error = err
 
     def start(self) -> SimCar:
+        # The first frame is rendered now, not at construction: a server that took longer to
+        # start than camera_stall_s must not make the first tick a camera stall.
+        self.platform.reset(0)
         self._thread.start()
         return self
 
@@ -278,8 +280,9 @@ class FastCar:
         rate_hz: float = RATE_HZ,
         max_age_s: float = MAX_AGE_S,
         camera_stall_s: float = DriveSettings().camera_stall_s,
+        **drive: Any,
     ) -> None:
-        from tests.car.helpers import FakePolicy
+        """`drive`: further DriveSettings fields (inflight, advise_hz, ...)."""
 
         self.vehicle = vehicle
         self.rate_hz = rate_hz
@@ -295,6 +298,7 @@ class FastCar:
                 max_age_s=max_age_s,
                 camera_stall_s=camera_stall_s,
                 max_missed_deadlines=0,
+                **drive,
             ),
             vehicle=vehicle,
             camera=self.camera,

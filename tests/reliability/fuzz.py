@@ -274,7 +274,7 @@ def instruction_cases(
     """`count` bad instructions for `vehicle`'s car. Every valid-looking one says LEFT (so a
     test can tell if one was ever used). `real()` gives genuine instructions seen so far, for
     replays; replays are rejected as older_frame or, once their frame left the car's window,
-    unknown_frame."""
+    late."""
     rng = random.Random(seed)
     other = encode(Control(vehicle=vehicle, action=ControlAction.STOP, reason="fuzz"))
     for index in range(count):
@@ -289,7 +289,7 @@ def instruction_cases(
         elif pick < 0.90 or not seen:
             yield Case("unknown_frame", encode(forged), "unknown_frame")
         else:
-            yield Case("replay", rng.choice(list(seen)), ("older_frame", "unknown_frame"))
+            yield Case("replay", rng.choice(list(seen)), ("older_frame", "late"))
 
 
 def car_reason(case: Case) -> str | tuple[str, ...]:

@@ -152,7 +152,8 @@ def test_bad_backends_never_steer_a_car_nor_delay_another(
     assert errors.get("bad_advice", 0) >= len(GARBAGE) - 1
     # Late answers are valid instructions, but older than max-age when they land: rejected.
     late = cars["late"].loop.cache
-    assert late.rejected["unknown_frame"] >= 2 and late.accepted == 0
+    assert late.rejected["late"] >= 2 and late.accepted == 0
+    assert late.rejected["unknown_frame"] == 0  # the car sent those frames: late, not forged
     # The stuck backend held at most one global slot at a time (its vehicle's in-flight one).
     assert server.stats.instructions.get(command="RIGHT") >= len(ages)
 

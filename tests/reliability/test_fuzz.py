@@ -235,7 +235,7 @@ def fuzz_car(rig: Rig, count: int, seed: int) -> dict[str, object]:
         for case in instruction_cases(count, "car-1", rig.replays, seed=seed):
             publisher.put(case.payload)
             reason = car_reason(case)
-            expected["older_or_unknown" if isinstance(reason, tuple) else reason] += 1
+            expected["older_or_late" if isinstance(reason, tuple) else reason] += 1
             kinds[case.kind] += 1
             sent += 1
             if sent % BATCH == 0 or sent == count:
@@ -261,10 +261,9 @@ def fuzz_car(rig: Rig, count: int, seed: int) -> dict[str, object]:
     print("car fuzz:", figures)
     assert got["malformed"] == expected["malformed"]
     assert got["wrong_vehicle"] == expected["wrong_vehicle"]
-    # Forged frames are unknown; replays are older than the one in use, or already unknown.
-    assert got["unknown_frame"] >= expected["unknown_frame"]
-    replays = got["unknown_frame"] + got["older_frame"] - expected["unknown_frame"]
-    assert replays == expected["older_or_unknown"]
+    # Forged frames are unknown; replays are older than the one in use, or already late.
+    assert got["unknown_frame"] == expected["unknown_frame"]
+    assert got["late"] + got["older_frame"] == expected["older_or_late"]
     assert counted() == sent
     # None accepted: only genuine answers were, and no forged command (all LEFT) was used.
     # (+1: one genuine answer may be in flight when the two counters are read.)
