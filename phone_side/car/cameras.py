@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from shared import Clock, CodriverError
+from shared import Clock, CodriverError, MonotonicClock
 
 log = logging.getLogger(__name__)
 
@@ -42,12 +42,19 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
 
+# A driver timestamp older than this at grab time is not believed (a clock of another base).
+MAX_DRIVER_LAG_NS = 1_000_000_000
+
+
 class Capture(Protocol):
     """The part of cv2.VideoCapture a camera uses (tests pass a fake)."""
 
     def isOpened(self) -> bool: ...
-    def read(self) -> tuple[bool, Any]: ...
+    def grab(self) -> bool: ...
+    def retrieve(self) -> tuple[bool, Any]: ...
     def get(self, prop_id: int) -> float: ...
+    def set(self, prop_id: int, value: float) -> bool: ...
+    def getBackendName(self) -> str: ...
     def release(self) -> None: ...
 
 
@@ -61,6 +68,12 @@ class OpenCVCamera:
 
     A video file is read at its own frame rate (as a live camera would deliver it) and stops
     at its end; a device or stream that fails to read is retried, and counted.
+
+    Capture time is as near to the exposure as OpenCV lets us see it: a V4L2 device's own
+    buffer timestamp (the kernel's CLOCK_MONOTONIC, the base of MonotonicClock) where it is
+    there and plausible, otherwise the clock read right after `grab()` returned, before the
+    frame is decoded; a device keeps a one-frame buffer, so no queue of old frames builds up.
+    What remains is in docs/car.md ("Cameras").
     """
 
     RETRY_S = 0.05
@@ -80,6 +93,15 @@ class OpenCVCamera:
             self._capture.release()
             raise CameraError(f"cannot open camera source {source!r}")
         self._is_file = isinstance(target, str) and Path(target).is_file()
+        is_device = isinstance(target, int)
+        if is_device:
+            self._capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+        self._driver_stamps = (
+            is_device
+            and isinstance(clock, MonotonicClock)
+            and self._capture.getBackendName() == "V4L2"
+        )
+        self.driver_stamped = 0  # frames stamped with the driver's own timestamp
         fps = self._capture.get(cv2.CAP_PROP_FPS) if self._is_file else 0.0
         self._file_period_s = 1.0 / fps if fps and fps > 0 else 1.0 / 30.0
         self._lock = threading.Lock()
@@ -103,9 +125,10 @@ class OpenCVCamera:
     def _read_forever(self) -> None:
         next_s = time.monotonic()
         while not self._stop.is_set():
-            ok, bgr = self._capture.read()
-            t_capture_ns = self._clock.now_ns()
-            if not ok or bgr is None:
+            ok = self._capture.grab()
+            t_capture_ns = self._driver_stamp_ns() or self._clock.now_ns()
+            bgr = self._capture.retrieve()[1] if ok else None  # decoding happens here
+            if bgr is None:
                 if self._is_file:
                     self.ended = True
                     log.info(
@@ -126,3 +149,14 @@ class OpenCVCamera:
             if self._is_file:
                 next_s += self._file_period_s
                 self._stop.wait(max(0.0, next_s - time.monotonic()))
+
+    def _driver_stamp_ns(self) -> int | None:
+        """The driver's timestamp of the frame just grabbed, if it can be believed."""
+        if not self._driver_stamps:
+            return None
+        stamp_ns = round(self._capture.get(cv2.CAP_PROP_POS_MSEC) * 1e6)
+        lag_ns = self._clock.now_ns() - stamp_ns
+        if not 0 <= lag_ns <= MAX_DRIVER_LAG_NS:
+            return None
+        self.driver_stamped += 1
+        return stamp_ns

@@ -12,7 +12,7 @@ import pytest
 
 from phone_side.car.cameras import CameraError, OpenCVCamera, parse_source
 from phone_side.car.watchdog import Watchdog
-from shared import MonotonicClock
+from shared import ManualClock, MonotonicClock
 from tests.conftest import wait_until
 
 
@@ -28,15 +28,24 @@ class FakeCapture:
     def isOpened(self) -> bool:
         return True
 
-    def read(self) -> tuple[bool, np.ndarray | None]:
+    def grab(self) -> bool:
         if self.stall.is_set():
             self.stall.wait(0.05)
-            return False, None
+            return False
         self.count += 1
+        return True
+
+    def retrieve(self) -> tuple[bool, np.ndarray | None]:
         return True, np.full((4, 6, 3), self.count % 256, dtype=np.uint8)
 
     def get(self, prop_id: int) -> float:
         return 0.0
+
+    def set(self, prop_id: int, value: float) -> bool:
+        return True
+
+    def getBackendName(self) -> str:
+        return "FAKE"
 
     def release(self) -> None:
         self.released = True
@@ -102,3 +111,67 @@ def test_video_file_is_read_at_its_rate_and_ends(tmp_path: Path) -> None:
 def test_missing_camera_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(CameraError, match="cannot open camera source"):
         OpenCVCamera(str(tmp_path / "no-such-camera.mp4"), MonotonicClock())
+
+
+class SlowDecodeCapture(FakeCapture):
+    """Decoding (`retrieve`) takes 30 ms on the injected clock; a V4L2 one reports the
+    driver's buffer timestamp `driver_lag_ms` before the grab returned."""
+
+    def __init__(self, clock: ManualClock | MonotonicClock, driver_lag_ms: float | None) -> None:
+        super().__init__()
+        self.clock = clock
+        self.driver_lag_ms = driver_lag_ms
+        self.grab_ns: list[int] = []
+
+    def grab(self) -> bool:
+        if self.count >= 3:
+            self.stall.wait(0.05)
+            return False
+        self.grab_ns.append(self.clock.now_ns())
+        return super().grab()
+
+    def retrieve(self) -> tuple[bool, np.ndarray | None]:
+        if isinstance(self.clock, ManualClock):
+            self.clock.advance_s(0.03)
+        return super().retrieve()
+
+    def get(self, prop_id: int) -> float:
+        if prop_id == cv2.CAP_PROP_POS_MSEC and self.driver_lag_ms is not None:
+            return self.grab_ns[-1] / 1e6 - self.driver_lag_ms
+        return 0.0
+
+    def getBackendName(self) -> str:
+        return "V4L2" if self.driver_lag_ms is not None else "FAKE"
+
+
+def test_capture_time_is_taken_before_decoding() -> None:
+    clock = ManualClock(1_000_000_000)
+    capture = SlowDecodeCapture(clock, driver_lag_ms=None)
+    camera = OpenCVCamera("0", clock, open_capture=lambda source: capture)
+    try:
+        assert wait_until(lambda: camera.frames_captured == 3)
+        frame = camera.latest()
+        assert frame is not None
+        assert frame.t_capture_ns == capture.grab_ns[-1]  # not 30 ms later, after decoding
+    finally:
+        camera.close()
+
+
+@pytest.mark.parametrize(("lag_ms", "believed"), [(20.0, True), (5000.0, False), (-50.0, False)])
+def test_a_v4l2_drivers_own_timestamp_is_used_when_plausible(lag_ms: float, believed: bool) -> None:
+    clock = MonotonicClock()
+    capture = SlowDecodeCapture(clock, driver_lag_ms=lag_ms)
+    camera = OpenCVCamera("0", clock, open_capture=lambda source: capture)
+    try:
+        assert wait_until(lambda: camera.frames_captured == 3)
+        frame = camera.latest()
+        assert frame is not None
+        grabbed_ns = capture.grab_ns[-1]
+        if believed:
+            assert frame.t_capture_ns == pytest.approx(grabbed_ns - lag_ms * 1e6, abs=1e3)
+            assert camera.driver_stamped == 3
+        else:
+            assert grabbed_ns <= frame.t_capture_ns <= grabbed_ns + 50_000_000
+            assert camera.driver_stamped == 0
+    finally:
+        camera.close()
