@@ -13,7 +13,9 @@ import argparse
 import dataclasses
 import logging
 import os
+import secrets
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Sequence
@@ -28,6 +30,7 @@ from shared import (
     add_session_args,
     add_setting_args,
     given_settings,
+    is_loopback_host,
     missing_extra,
     session_config_from_args,
     settings_from_mapping,
@@ -45,7 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR")
     )
-    add_setting_args(parser.add_argument_group("advisor"), ServerConfig)
+    advisor = parser.add_argument_group("advisor")
+    add_setting_args(advisor, ServerConfig)
+    advisor.add_argument(
+        "--insecure-http", action="store_true",
+        help="serve --http on a non-loopback address with no token (anyone who can reach it "
+        "sees every car's frames); without it such a server makes up a token and prints it",
+    )  # fmt: skip
     add_setting_args(parser.add_argument_group("openai backend"), OpenAIOptions)
     add_session_args(parser, mode="peer")
     return parser
@@ -62,7 +71,7 @@ def config_from_args(argv: Sequence[str] | None = None) -> tuple[ServerConfig, s
     from_file: dict[str, Any] = {}
     if args.config is not None:
         from_file = load_file(args.config)
-        session_keys = set(vars(parser.parse_args([]))) - {"config", "log_level"}
+        session_keys = set(vars(parser.parse_args([]))) - {"config", "log_level", "insecure_http"}
         for key in session_keys & set(from_file):
             value = from_file.pop(key)
             if getattr(args, key) == parser.get_default(key):
@@ -76,7 +85,38 @@ def config_from_args(argv: Sequence[str] | None = None) -> tuple[ServerConfig, s
         raise ConfigError(f"{args.config}: {err}" if args.config else str(err)) from None
     if config.token is None and os.environ.get(TOKEN_ENV):
         config = dataclasses.replace(config, token=os.environ[TOKEN_ENV])
-    return config, args.log_level
+    return secure_http(config, insecure=args.insecure_http), args.log_level
+
+
+def secure_http(config: ServerConfig, *, insecure: bool) -> ServerConfig:
+    """HTTP beyond loopback is never open by default: with no token, one is made up for this
+    run (printed once with the dashboard URL, as notebook servers do) unless `insecure`."""
+    if config.http is None or config.token is not None or is_loopback_host(config.http[0]):
+        return config
+    if insecure:
+        return dataclasses.replace(config, insecure_http=True)
+    return dataclasses.replace(config, token=secrets.token_urlsafe(24), token_generated=True)
+
+
+def http_notice(server: AdvisorServer) -> str | None:
+    """What to tell the user about HTTP access once the server is up, if anything."""
+    config, url = server.config, server.http_url
+    if url is None or config.http is None:
+        return None
+    if config.insecure_http:
+        return (
+            f"warning: HTTP on {url} has no token (--insecure-http): anyone who can reach it "
+            "sees every car's camera frames and can ask for advice"
+        )
+    if config.token_generated:
+        host = config.http[0]
+        if host in ("0.0.0.0", "::", ""):
+            url = f"http://{socket.gethostname()}:{url.rpartition(':')[2]}"
+        return (
+            f"HTTP needs a token; none was given (--token or {TOKEN_ENV}), so this run's is "
+            f"made up. Dashboard: {url}/?token={config.token}"
+        )
+    return None
 
 
 def _with_flags(from_file: dict[str, Any], flags: dict[str, Any]) -> dict[str, Any]:
@@ -123,6 +163,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         print(ready_line(server), flush=True)
         log.info("%s", ready_line(server))
+        notice = http_notice(server)
+        if notice is not None:
+            print(f"codriver-server: {notice}", file=sys.stderr, flush=True)
         while not stop.wait(0.5):
             pass
         log.info("stopping")

@@ -115,6 +115,10 @@ class ServerConfig:
         None, "transformers backend: the model directory", metavar="DIR"
     )
     openai: OpenAIOptions = dataclasses.field(default_factory=OpenAIOptions)
+    # Set by the CLI, never by a file: the user's "yes, open" for HTTP beyond loopback without
+    # a token, and whether the token in use was made up for this run (printed once).
+    insecure_http: bool = False
+    token_generated: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:

@@ -28,10 +28,13 @@ from shared.session import (
     SessionConfig,
     TlsFiles,
     add_session_args,
+    exposed_endpoints,
     has_subscribers,
+    is_loopback_host,
     open_session,
     session_config_from_args,
     undeclare,
+    warn_if_exposed,
 )
 from shared.settings import (
     add_setting_args,
@@ -75,8 +78,10 @@ __all__ = [
     "decode_jpeg",
     "encode",
     "encode_jpeg",
+    "exposed_endpoints",
     "given_settings",
     "has_subscribers",
+    "is_loopback_host",
     "is_valid_id",
     "missing_extra",
     "missing_for",
@@ -86,4 +91,5 @@ __all__ = [
     "settings_from_mapping",
     "settings_table",
     "undeclare",
+    "warn_if_exposed",
 ]

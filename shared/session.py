@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import ipaddress
 import json
+import logging
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -17,6 +19,8 @@ from typing import Any, Literal, Protocol
 import zenoh
 
 from shared.errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[Mode, ...] = ("peer", "client", "router")
@@ -132,9 +136,49 @@ def has_subscribers(publisher: zenoh.Publisher) -> bool:
     return bool(status.matching)
 
 
+def is_loopback_host(host: str) -> bool:
+    """`localhost`, 127.0.0.0/8 or ::1; a wildcard (0.0.0.0, ::) or any other name is not."""
+    host = host.strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+# Transports that carry no encryption of their own; tls and quic do, unix sockets stay local.
+PLAIN_TRANSPORTS = ("tcp", "udp", "ws")
+
+
+def exposed_endpoints(endpoints: tuple[str, ...]) -> tuple[str, ...]:
+    """The endpoints that listen in plain text on an address other than loopback."""
+    exposed = []
+    for endpoint in endpoints:
+        transport, _, address = endpoint.partition("/")
+        host = address.split("#")[0].split("?")[0].rpartition(":")[0]
+        if transport in PLAIN_TRANSPORTS and not is_loopback_host(host):
+            exposed.append(endpoint)
+    return tuple(exposed)
+
+
+def warn_if_exposed(config: SessionConfig) -> bool:
+    """One warning when `config` listens in plain text beyond this machine (the flags'
+    endpoints; a json5 file's are its author's choice); whether it warned."""
+    exposed = exposed_endpoints(config.listen)
+    if exposed:
+        log.warning(
+            "zenoh listens on %s without TLS: anyone on that network can read the camera frames "
+            "and publish instructions to the cars; see docs/deploy.md (TLS and access control)",
+            ", ".join(exposed),
+        )
+    return bool(exposed)
+
+
 @contextlib.contextmanager
 def open_session(config: SessionConfig) -> Iterator[zenoh.Session]:
-    """Open a session and always close it."""
+    """Open a session and always close it (warning first if it is exposed)."""
+    warn_if_exposed(config)
     try:
         session = zenoh.open(config.to_zenoh())
     except zenoh.ZError as err:

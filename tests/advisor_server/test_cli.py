@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -9,11 +10,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import cast
 
 import httpx
 import pytest
 
-from advisor_server.cli import config_from_args
+from advisor_server import AdvisorServer, ServerConfig
+from advisor_server.cli import config_from_args, http_notice
 from advisor_server.prompts import COT, NAIVE, load_prompt
 from shared import ConfigError
 from tests.conftest import free_tcp_port
@@ -131,3 +134,46 @@ def test_process_exits_2_on_bad_config() -> None:
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert done.returncode == 2 and "--max-inflight" in done.stderr
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.168.1.10", "[::]", "gpu-box.lan"])
+def test_http_beyond_loopback_is_never_open_by_default(host: str) -> None:
+    config, _ = config_from_args(["--http", f"{host}:8000"])
+    assert config.token is not None and len(config.token) >= 24 and config.token_generated
+    other, _ = config_from_args(["--http", f"{host}:8000"])
+    assert other.token != config.token  # made up per run, never a fixed default
+    given, _ = config_from_args(["--http", f"{host}:8000", "--token", "a-token-of-mine"])
+    assert given.token == "a-token-of-mine" and not given.token_generated
+    opened, _ = config_from_args(["--http", f"{host}:8000", "--insecure-http"])
+    assert opened.token is None and opened.insecure_http
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "localhost", "[::1]"])
+def test_http_on_loopback_needs_no_token(host: str) -> None:
+    config, _ = config_from_args(["--http", f"{host}:8000"])
+    assert config.token is None and not config.token_generated and not config.insecure_http
+
+
+@dataclasses.dataclass
+class StartedServer:
+    config: ServerConfig
+    http_url: str | None
+
+
+def test_the_made_up_token_is_printed_once_with_the_dashboard_url() -> None:
+    config, _ = config_from_args(["--http", "0.0.0.0:8000"])
+    notice = http_notice(cast(AdvisorServer, StartedServer(config, "http://0.0.0.0:8000")))
+    assert notice is not None and f":8000/?token={config.token}" in notice
+    assert "0.0.0.0" not in notice  # the machine's name, which a browser elsewhere can use
+    opened, _ = config_from_args(["--http", "0.0.0.0:8000", "--insecure-http"])
+    warning = http_notice(cast(AdvisorServer, StartedServer(opened, "http://0.0.0.0:8000")))
+    assert warning is not None and "no token" in warning and "frames" in warning
+    local, _ = config_from_args(["--http", "127.0.0.1:8000"])
+    assert http_notice(cast(AdvisorServer, StartedServer(local, "http://127.0.0.1:8000"))) is None
+
+
+def test_insecure_http_is_a_flag_only(tmp_path: Path) -> None:
+    path = tmp_path / "advisor.json"
+    path.write_text('{"insecure_http": true}')
+    with pytest.raises(ConfigError, match="insecure_http"):
+        config_from_args(["--config", str(path)])

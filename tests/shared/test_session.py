@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 from pathlib import Path
 
 import pytest
@@ -13,9 +14,12 @@ from shared import (
     SessionConfig,
     TlsFiles,
     add_session_args,
+    exposed_endpoints,
     has_subscribers,
+    is_loopback_host,
     open_session,
     session_config_from_args,
+    warn_if_exposed,
 )
 from tests.conftest import free_tcp_port, wait_until
 
@@ -108,3 +112,27 @@ def test_a_client_needs_its_router_but_a_connecting_peer_waits_for_it() -> None:
             assert wait_until(lambda: has_subscribers(publisher), timeout_s=5)
             publisher.put(b"late but found")
             assert wait_until(lambda: got == [b"late but found"], timeout_s=5)
+
+
+def test_plain_listeners_beyond_loopback_are_exposed() -> None:
+    endpoints = (
+        "tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447", "tls/0.0.0.0:7447",
+        "quic/[::]:7447", "tcp/0.0.0.0:7447", "udp/192.168.1.4:7447", "tcp/[::]:7447#iface=eth0",
+        "unixsock-stream//tmp/codriver.sock",
+    )  # fmt: skip
+    assert exposed_endpoints(endpoints) == (
+        "tcp/0.0.0.0:7447", "udp/192.168.1.4:7447", "tcp/[::]:7447#iface=eth0",
+    )  # fmt: skip
+    assert is_loopback_host("127.0.0.2") and not is_loopback_host("gpu-box.lan")
+
+
+def test_a_plain_listener_beyond_loopback_warns_once(caplog: pytest.LogCaptureFixture) -> None:
+    """(open_session calls this first; the test does not open a port beyond loopback.)"""
+    caplog.set_level(logging.WARNING, logger="shared.session")
+    with open_session(SessionConfig(listen=("tcp/127.0.0.1:0",))):
+        pass
+    assert not caplog.records
+    assert warn_if_exposed(SessionConfig(listen=("tcp/0.0.0.0:7447", "tls/0.0.0.0:7448")))
+    (record,) = caplog.records
+    assert "tcp/0.0.0.0:7447 without TLS" in record.message
+    assert "docs/deploy.md" in record.message
