@@ -22,7 +22,7 @@ from phone_side.lab.sim import cli as sim_cli
 from phone_side.lab.sim import collect
 from phone_side.lab.sim.platform import SIM
 from phone_side.lab.training import export_cli, train_cli
-from shared import missing_extra, missing_for
+from shared import CodriverError, missing_extra, missing_for
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args))
+    except CodriverError as err:  # what a user can fix: a file, a name, an endpoint
+        print(f"codriver-car {args.subcommand}: error: {err}")
+        return 2
     except ModuleNotFoundError as err:  # a command this install has not the packages for
         message = missing_extra(err)
         if message is None:

@@ -12,6 +12,7 @@ import dataclasses
 import ipaddress
 import json
 import logging
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -182,11 +183,24 @@ def open_session(config: SessionConfig) -> Iterator[zenoh.Session]:
     try:
         session = zenoh.open(config.to_zenoh())
     except zenoh.ZError as err:
-        raise ConfigError(f"cannot open zenoh session: {err}") from err
+        raise ConfigError(f"cannot open zenoh session{_endpoints(config)}: {_reason(err)}") from err
     try:
         yield session
     finally:
         session.close()
+
+
+def _endpoints(config: SessionConfig) -> str:
+    named = [f"{verb} {', '.join(eps)}" for verb, eps in (("connect", config.connect),
+             ("listen", config.listen)) if eps]  # fmt: skip
+    if config.json5_file is not None:
+        named.append(f"config {config.json5_file}")
+    return f" ({'; '.join(named)})" if named else ""
+
+
+def _reason(err: zenoh.ZError) -> str:
+    """zenoh's message without the Rust source location it ends with."""
+    return re.sub(r"\s+at \S+\.rs:\d+\.?\s*$", "", str(err)).strip()
 
 
 def add_session_args(parser: argparse.ArgumentParser, *, mode: Mode) -> None:

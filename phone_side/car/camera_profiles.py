@@ -12,8 +12,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from shared import CodriverError
+
 POLICY_WIDTH = 320
 POLICY_HEIGHT = 160
+
+
+class CameraProfileError(CodriverError, ValueError):
+    """A frame the camera profile cannot take (its size), or an unknown profile name."""
 
 
 @dataclass(frozen=True)
@@ -39,9 +45,11 @@ class CameraProfile:
                 f"got {image_rgb.shape} {image_rgb.dtype}"
             )
         if self.input_hw is not None and image_rgb.shape[:2] != self.input_hw:
-            raise ValueError(
-                f"profile {self.name} expects {self.input_hw[0]}x{self.input_hw[1]} (HxW) frames, "
-                f"got {image_rgb.shape[0]}x{image_rgb.shape[1]}"
+            raise CameraProfileError(
+                f"the camera gives {image_rgb.shape[1]}x{image_rgb.shape[0]} (WxH) frames, but the "
+                f"policy's camera profile {self.name!r} takes {self.input_hw[1]}x"
+                f"{self.input_hw[0]}: drive a policy trained for this camera (docs/car.md, "
+                "camera profiles)"
             )
         image = image_rgb
         if self.crop_rows is not None:
@@ -73,4 +81,6 @@ def get_profile(name: str) -> CameraProfile:
     try:
         return PROFILES[name]
     except KeyError:
-        raise ValueError(f"unknown camera profile {name!r}; known: {sorted(PROFILES)}") from None
+        raise CameraProfileError(
+            f"unknown camera profile {name!r}; known: {', '.join(sorted(PROFILES))}"
+        ) from None

@@ -47,27 +47,27 @@ class DriveSettings:
 
     def __post_init__(self) -> None:
         if self.threads < 1:
-            raise ValueError("threads must be >= 1")
+            raise ValueError("--threads must be >= 1")
         if self.rate_hz <= 0 or self.telemetry_hz <= 0:
-            raise ValueError("rate_hz and telemetry_hz must be > 0")
+            raise ValueError("--rate and --telemetry-hz must be > 0")
         if self.advise_hz < 0:
-            raise ValueError("advise_hz must be >= 0")
+            raise ValueError("--advise-hz must be >= 0")
         if self.inflight < 1:
-            raise ValueError("inflight must be >= 1")
+            raise ValueError("--inflight must be >= 1")
         if self.max_age_s <= 0:
-            raise ValueError("max_age_s must be > 0")
+            raise ValueError("--max-age must be > 0 s")
         if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+            raise ValueError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality}")
         if not 0.0 <= self.fallback_throttle_scale <= 1.0:
-            raise ValueError("fallback_throttle_scale must be in [0, 1]")
+            raise ValueError("--fallback-throttle-scale must be in [0, 1]")
         if self.full_speed_age_s is not None and not self.full_speed_age_s > 0:
-            raise ValueError("full_speed_age_s must be > 0")
+            raise ValueError("--full-speed-age must be > 0 s")
         if not 0.0 <= self.max_throttle <= 1.0:
-            raise ValueError("max_throttle must be in [0, 1]")
+            raise ValueError("--max-throttle must be in [0, 1]")
         if self.camera_stall_s <= 0:
-            raise ValueError("camera_stall_s must be > 0")
+            raise ValueError("--camera-stall must be > 0 s")
         if self.max_missed_deadlines is not None and self.max_missed_deadlines < 0:
-            raise ValueError("max_missed_deadlines must be >= 0")
+            raise ValueError("--max-missed-deadlines must be >= 0")
 
     def missed_deadlines_limit(self, *, stepped: bool) -> int:
         """The late ticks in a row that stop the car on this platform; 0: never."""

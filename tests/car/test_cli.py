@@ -120,7 +120,7 @@ def test_missing_camera_is_one_clear_line(
 
 def test_bad_flag_value_is_one_clear_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["drive", "--advisor", "none", "--inflight", "0"]) == 2
-    assert capsys.readouterr().out.strip() == "codriver-car drive: error: inflight must be >= 1"
+    assert capsys.readouterr().out.strip() == "codriver-car drive: error: --inflight must be >= 1"
 
 
 def test_advised_drive_through_zenoh(

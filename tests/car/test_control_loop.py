@@ -126,7 +126,7 @@ def test_older_advice_drives_slower() -> None:
     assert apply_limits(0.0, 0.6, mode=Mode.ADVISED, settings=settings, age_s=3.0) == (0.0, 0.3)
     # Fallback has its own scale; the age of advice no longer held does not count.
     assert apply_limits(0.0, 0.6, mode=Mode.FALLBACK, settings=settings, age_s=3.0) == (0.0, 0.3)
-    with pytest.raises(ValueError, match="full_speed_age_s"):
+    with pytest.raises(ValueError, match="--full-speed-age"):
         DriveSettings(full_speed_age_s=0.0)
 
 

@@ -65,10 +65,11 @@ def test_a_given_flag_reaches_drive_and_eval_alike() -> None:
     assert (drive.max_age_s, drive.inflight, drive.full_speed_age_s) == (3.5, 4, 2.0)
 
 
-def test_out_of_range_values_are_refused_with_the_setting_named() -> None:
+def test_out_of_range_values_are_refused_with_the_flag_named() -> None:
     cases: list[tuple[str, Any]] = [("max_age_s", 0.0), ("jpeg_quality", 0), ("threads", 0)]
     for name, value in cases:
-        with pytest.raises(ValueError, match=name):
+        flag = next(item.flag for item in declared(DriveSettings) if item.name == name)
+        with pytest.raises(ValueError, match=flag):
             replace(DriveSettings(), **{name: value})
 
 

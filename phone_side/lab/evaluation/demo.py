@@ -20,8 +20,9 @@ from phone_side.car.settings import DriveSettings
 from shared import CodriverError, Command, Mode, add_setting_args, given_settings
 
 if TYPE_CHECKING:
-    from phone_side.car.control_loop import TickReport
+    from phone_side.car.control_loop import Policy, TickReport
     from phone_side.lab.sim.hallway_sim import Outcome
+    from phone_side.lab.sim.scenario import Scenario
 
 GIF_EVERY_N_TICKS = 3  # 10 frames/s at the 30 Hz loop rate
 
@@ -59,12 +60,20 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:  # an out-of-range flag
         print(f"codriver-car demo: error: {err}")
         return 2
+    from phone_side.car.policy.load import load_policy
     from phone_side.lab.evaluation.server_process import (
         ServerProcess,
         free_local_endpoint,
         free_local_port,
     )
+    from phone_side.lab.sim.scenario import load_scenario
 
+    try:  # before the advisor starts: a typo is one line, and no process is left behind
+        scenario = load_scenario(args.scenario)
+        policy = load_policy(settings.policy, threads=settings.threads)
+    except CodriverError as err:
+        print(f"codriver-car demo: error: {err}")
+        return 2
     endpoint = free_local_endpoint()
     http_port = args.http_port or free_local_port()
     server_args = ["--backend", args.backend, "--listen", endpoint,
@@ -74,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         with ServerProcess(server_args) as server:
             print(f"advisor: codriver-server pid {server.pid}, backend {args.backend}")
             print(f"dashboard: http://127.0.0.1:{http_port}/")
-            recording, outcome = _drive(args, settings, endpoint)
+            recording, outcome = _drive(args, settings, scenario, policy, endpoint)
     except KeyboardInterrupt:
         print("demo interrupted; the advisor process was stopped")
         return 130
@@ -86,20 +95,20 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _drive(
-    args: argparse.Namespace, settings: DriveSettings, endpoint: str
+    args: argparse.Namespace,
+    settings: DriveSettings,
+    scenario: Scenario,
+    policy: Policy,
+    endpoint: str,
 ) -> tuple[Recording, Outcome | None]:
     from phone_side.car.advisor_link import ZenohLink
     from phone_side.car.control_loop import ControlLoop
-    from phone_side.car.policy.load import load_policy
     from phone_side.lab.evaluation.trial import wait_for
     from phone_side.lab.sim.hallway_sim import HallwaySim
     from phone_side.lab.sim.platform import SimPlatform
-    from phone_side.lab.sim.scenario import load_scenario
     from shared import MonotonicClock, SessionConfig, open_session
 
     clock = MonotonicClock()
-    scenario = load_scenario(args.scenario)
-    policy = load_policy(settings.policy, threads=settings.threads)
     session_config = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
     sim = HallwaySim(scenario, seed=args.seed, control_hz=settings.rate_hz)
     with (

@@ -93,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
             _warn_if_stale_on_arrival(batches[0].settings)
         else:
             batches = (paper_suite if args.suite == "paper" else tuning_suite)(args)
+        _check_inputs(batches)
         started = time.monotonic()
         results = _run(batches, args)
         elapsed_s = time.monotonic() - started
@@ -121,6 +122,18 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         write_suite_outputs(args.out, batches, summaries, payload)
     return 0
+
+
+def _check_inputs(batches: list[Batch]) -> None:
+    """Load every scenario and policy here, before an advisor or a worker starts: a typo is
+    then one line, not a worker's traceback after the servers came up."""
+    from phone_side.car.policy.load import load_policy
+    from phone_side.lab.sim.scenario import load_scenario
+
+    for scenario in sorted({batch.settings.scenario for batch in batches}):
+        load_scenario(scenario)
+    for policy in {batch.settings.driving.policy for batch in batches}:
+        load_policy(policy)
 
 
 def _warn_if_stale_on_arrival(settings: TrialSettings) -> None:

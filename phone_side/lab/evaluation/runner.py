@@ -15,7 +15,7 @@ import zenoh
 from phone_side.lab.evaluation.settings import TrialSettings
 from phone_side.lab.evaluation.stats import TrialResult
 from phone_side.lab.evaluation.trial import Driver
-from shared import SessionConfig, open_session
+from shared import CodriverError, SessionConfig, open_session
 
 log = logging.getLogger(__name__)
 
@@ -135,5 +135,6 @@ def _drive(task: Task, session: zenoh.Session | None, worker: int) -> Iterator[D
             for seed in task.seeds:
                 yield Done(task.batch, driver.run(seed))
     except Exception as err:  # crosses a process boundary: the parent stops the run with it
-        log.exception("trials of %s failed", task.settings.describe())
+        if not isinstance(err, CodriverError):  # a bug: its traceback helps; a user's error not
+            log.exception("trials of %s failed", task.settings.describe())
         yield Failed(task.batch, f"{task.settings.describe()}: {type(err).__name__}: {err}")

@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 
+from phone_side.lab.sim.bullet import p
 from phone_side.lab.sim.car import CAR, CarSpec
 
 _NEAR_M = 0.03

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
 from typing import Any
-
-log = logging.getLogger(__name__)
 
 
 def register(subparsers: Any) -> None:
@@ -27,18 +24,15 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from phone_side.lab.sim.scenario import ScenarioError, builtin_scenarios, load_scenario
+    """A bad scenario is a ScenarioError: one line and exit 2 (phone_side.cli)."""
+    from phone_side.lab.sim.scenario import builtin_scenarios, load_scenario
 
-    try:
-        if args.sim_command == "list":
-            for name in builtin_scenarios():
-                print(f"{name:18s} {load_scenario(name).description}")
-            return 0
-        from phone_side.lab.sim.snapshot import snapshot
+    if args.sim_command == "list":
+        for name in builtin_scenarios():
+            print(f"{name:18s} {load_scenario(name).description}")
+        return 0
+    from phone_side.lab.sim.snapshot import snapshot
 
-        outcome = snapshot(load_scenario(args.scenario), args.out, args.seed, args.lighting)
-    except ScenarioError as e:
-        log.error("%s", e)
-        return 2
+    outcome = snapshot(load_scenario(args.scenario), args.out, args.seed, args.lighting)
     print(f"wrote {args.out} (oracle expert: {outcome.kind if outcome else 'no result'})")
     return 0

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet as p
 
 from phone_side.lab.sim import oracle
+from phone_side.lab.sim.bullet import p
 from phone_side.lab.sim.camera import LIGHTING, Camera
 from phone_side.lab.sim.car import CAR, bicycle_step
 from phone_side.lab.sim.scenario import Scenario, load_scenario

@@ -11,8 +11,9 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 from PIL import Image
+
+from phone_side.lab.sim.bullet import p
 
 FLOOR_TILE_M = 2.0  # one texture image covers 2 m x 2 m (4 x 4 tiles of 0.5 m)
 

@@ -13,8 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import pybullet as p
-
+from phone_side.lab.sim.bullet import p
 from phone_side.lab.sim.car import CAR, CarSpec
 from phone_side.lab.sim.motion import pose_at
 from phone_side.lab.sim.oracle import footprint

@@ -32,8 +32,6 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from phone_side.car.dataset import DatasetError
-    from phone_side.lab.training.pretrained import PretrainedWeightsError
     from phone_side.lab.training.train import TrainConfig, train
 
     try:
@@ -53,12 +51,8 @@ def run(args: argparse.Namespace) -> int:
             threads=args.threads,
         )
     except ValueError as e:  # a bad option value
-        print(f"error: {e}")
+        print(f"codriver-car train: error: {e}")
         return 2
-    try:
-        metrics = train(cfg, resume=args.resume)
-    except (DatasetError, PretrainedWeightsError) as e:
-        print(f"error: {e}")
-        return 2
+    metrics = train(cfg, resume=args.resume)  # a DatasetError is one line (phone_side.cli)
     print(json.dumps(metrics))
     return 0
