@@ -74,6 +74,7 @@ class ZenohLink:
         if not 1 <= jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
         keys = keys or Keys()
+        self._session = session
         self.vehicle = vehicle
         self.jpeg_quality = jpeg_quality
         drop = zenoh.CongestionControl.DROP  # a congested link loses a frame, never waits
@@ -108,6 +109,12 @@ class ZenohLink:
     def advisor_present(self) -> bool:
         """An advisor subscribes to this vehicle's frames right now."""
         return has_subscribers(self._frame_pub)
+
+    @property
+    def connected(self) -> bool:
+        """The session holds a link to some peer or router right now."""
+        info = self._session.info
+        return bool(info.peers_zid() or info.routers_zid())
 
     def offer_frame(self, job: FrameJob) -> bool:
         """Queue a frame for encoding and publishing; False (nothing queued) while busy, or

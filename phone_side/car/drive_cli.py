@@ -10,10 +10,11 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Any, Protocol
 
+from phone_side.car.advisor_link import ZenohLink
 from phone_side.car.async_logging import queued_logging
 from phone_side.car.control_loop import ControlLoop, Policy, TickReport
 from phone_side.car.platforms import Platform, PlatformKind, add_platform_args, build_platform
@@ -34,6 +35,8 @@ from shared import (
 
 log = logging.getLogger(__name__)
 STATUS_EVERY_S = 5.0
+NO_ADVISOR_FIRST_S = 3.0  # say there is no advisor this soon after the start...
+NO_ADVISOR_AGAIN_S = 30.0  # ...and again this often while there still is none
 
 
 def register(
@@ -83,8 +86,6 @@ def open_link(args: argparse.Namespace, *, advise: bool, jpeg_quality: int) -> I
     if not wants_zenoh:
         yield None
         return
-    from phone_side.car.advisor_link import ZenohLink
-
     with (
         open_session(session_config_from_args(args)) as session,
         ZenohLink(
@@ -139,6 +140,62 @@ class StatusLog:
             cache.accepted,
             dict(cache.rejected),
         )
+
+
+class Presence(Protocol):
+    """What AdvisorWatch reads of the link (ZenohLink has both)."""
+
+    @property
+    def advisor_present(self) -> bool: ...
+    @property
+    def connected(self) -> bool: ...
+
+
+class AdvisorWatch:
+    """Says when no advisor is there to answer (from the tick hook, at most once a second):
+    first after NO_ADVISOR_FIRST_S, then every NO_ADVISOR_AGAIN_S, and when one appears.
+    `where` names what the car dials, so the line says which endpoint is silent."""
+
+    def __init__(
+        self, link: Presence, where: str, now_s: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.link = link
+        self.where = where
+        self._now_s = now_s
+        self._next_check_s = now_s() + NO_ADVISOR_FIRST_S
+        self._next_warning_s = self._next_check_s
+        self.missing = False
+
+    def __call__(self, report: TickReport | None = None) -> None:
+        now_s = self._now_s()
+        if now_s < self._next_check_s:
+            return
+        self._next_check_s = now_s + 1.0
+        if self.link.advisor_present:
+            if self.missing:
+                log.info("advisor found %s: advice resumes", self.where)
+            self.missing = False
+            self._next_warning_s = now_s  # should it go again, say so at once
+            return
+        self.missing = True
+        if now_s < self._next_warning_s:
+            return
+        if self.link.connected:
+            why = f"connected {self.where}, but no advisor subscribes to this car's frames "
+            why += "(same --prefix on both sides?)"
+        else:
+            why = f"nothing answers {self.where}"
+        log.warning("no advisor: %s; driving on the policy alone", why)
+        self._next_warning_s = now_s + NO_ADVISOR_AGAIN_S
+
+
+def dialled(args: argparse.Namespace) -> str:
+    """What the car's session reaches out to, for messages."""
+    if args.connect:
+        return "at " + ", ".join(args.connect)
+    if args.zenoh_config:
+        return f"through {args.zenoh_config}"
+    return "on " + ", ".join(args.listen) if args.listen else "on this machine"
 
 
 def load_policy(settings: DriveSettings) -> Policy:
@@ -209,7 +266,14 @@ def drive(
     recorder: Recorder | None,
     stop: threading.Event,
 ) -> None:
-    status = StatusLog(loop)
+    hooks: list[Callable[[TickReport], None]] = [StatusLog(loop)]
+    if isinstance(loop.link, ZenohLink) and loop.settings.advise_hz > 0:
+        hooks.append(AdvisorWatch(loop.link, dialled(args)))
+
+    def status(report: TickReport) -> None:
+        for hook in hooks:
+            hook(report)
+
     sim = platform.episodes
     if sim is None:
         if recorder is not None:

@@ -4,6 +4,7 @@ through zenoh (with the stand-in advisor), on a fast fake simulator and a fake p
 from __future__ import annotations
 
 import argparse
+import logging
 import time
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from phone_side.lab.sim.platform import SimPlatform
 from shared import Clock, Command
 from tests.car.helpers import FakePolicy, FakeSim
 from tests.car.test_end_to_end import Responder
-from tests.conftest import Loopback
+from tests.conftest import Loopback, free_tcp_port
 
 
 @pytest.fixture
@@ -168,3 +169,48 @@ def test_record_by_keyboard(
     assert fake_car, "drove the fake simulator"
     assert routes and {r.label for r in routes} == {Command.LEFT}
     assert all(f.throttle == 0.2 for r in routes for f in r.frames)
+
+
+class FakePresence:
+    def __init__(self) -> None:
+        self.advisor_present = False
+        self.connected = False
+
+
+def test_no_advisor_is_said_soon_naming_the_endpoint_and_again_later(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    now = [100.0]
+    link = FakePresence()
+    watch = drive_cli.AdvisorWatch(link, "at tcp/10.0.0.2:7447", now_s=lambda: now[0])
+    caplog.set_level(logging.INFO, logger="phone_side.car.drive_cli")
+
+    def advance(seconds: float) -> list[str]:
+        caplog.clear()
+        for _ in range(round(seconds * 10)):
+            now[0] += 0.1
+            watch()
+        return [record.getMessage() for record in caplog.records]
+
+    assert advance(2.5) == []  # a connecting peer gets a moment
+    (first,) = advance(1.0)
+    assert "nothing answers at tcp/10.0.0.2:7447" in first and "policy alone" in first
+    assert advance(25.0) == []  # not every tick
+    link.connected = True
+    (again,) = advance(10.0)
+    assert "connected at tcp/10.0.0.2:7447, but no advisor subscribes" in again
+    link.advisor_present = True
+    (found,) = advance(2.0)
+    assert found.startswith("advisor found at tcp/10.0.0.2:7447")
+    assert advance(60.0) == []
+
+
+def test_drive_with_nothing_at_the_endpoint_says_so(
+    fake_car: list[FakeSim], caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(drive_cli, "NO_ADVISOR_FIRST_S", 0.5)
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    caplog.set_level(logging.WARNING, logger="phone_side.car.drive_cli")
+    assert main(["drive", "--connect", endpoint, "--episodes", "1"]) == 0
+    warnings = [r.getMessage() for r in caplog.records if "no advisor" in r.getMessage()]
+    assert warnings and f"nothing answers at {endpoint}" in warnings[0]
