@@ -44,10 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="codriver-server", description="The codriver advisor: frames in, instructions out."
     )
-    parser.add_argument("--config", type=Path, metavar="FILE", help="JSON or TOML settings")
     parser.add_argument(
-        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR")
+        "--config", type=Path, metavar="FILE", help="JSON or TOML settings (default: none)"
     )
+    parser.add_argument(
+        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="log level (default: INFO)",
+    )  # fmt: skip
     advisor = parser.add_argument_group("advisor")
     add_setting_args(advisor, ServerConfig)
     advisor.add_argument(

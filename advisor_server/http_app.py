@@ -38,6 +38,10 @@ class ServerView(Protocol):
     @property
     def stopping(self) -> bool: ...
     async def ready(self) -> bool: ...
+    def unready_reason(self) -> str | None:
+        """Why the backend cannot answer now, where it can say."""
+        ...
+
     def status(self) -> dict[str, Any]:
         """The /v1/status document."""
         ...
@@ -87,8 +91,10 @@ def create_app(server: ServerView) -> FastAPI:
     @app.get("/readyz")
     async def readyz() -> JSONResponse:
         ready = await server.ready()
-        backend = server.summary()["backend"]
-        return JSONResponse({"ready": ready, "backend": backend}, 200 if ready else 503)
+        body: dict[str, Any] = {"ready": ready, "backend": server.summary()["backend"]}
+        if not ready:
+            body["reason"] = server.unready_reason() or "the backend is not ready"
+        return JSONResponse(body, 200 if ready else 503)
 
     @app.get("/metrics")
     async def metrics() -> PlainTextResponse:

@@ -18,7 +18,7 @@ from typing import Any
 import zenoh
 
 from advisor_server.backends import Advice, AdviceRequest, Backend, BackendError, make_backend
-from advisor_server.backends.base import WorkerThreads
+from advisor_server.backends.base import ReportsHealth, WorkerThreads
 from advisor_server.config import ServerConfig
 from advisor_server.intake import LatestSlots, OncePerInterval, RawFrame, frame_callback
 from advisor_server.metrics import Gauge, Labels, render
@@ -355,6 +355,10 @@ class AdvisorServer:
     async def ready(self) -> bool:
         return await self.backend.ready()
 
+    def unready_reason(self) -> str | None:
+        """Why the backend cannot answer, where it can say (a model server's URL and error)."""
+        return self.backend.health if isinstance(self.backend, ReportsHealth) else None
+
     async def advise_image(
         self, jpeg: bytes, *, vehicle: str, seq: int, t_capture_ns: int, t_recv_ns: int
     ) -> Instruction:
@@ -437,7 +441,11 @@ class AdvisorServer:
             del view["latency_ms"]
         return {
             "server": self.config.server_id,
-            "backend": {"name": self.backend.name, "model": self.backend.model},
+            "backend": {
+                "name": self.backend.name,
+                "model": self.backend.model,
+                "unready_reason": self.unready_reason(),
+            },
             "uptime_s": round((now_ns - self.t_start_ns) / 1e9, 3),
             "inflight": self.scheduler.active,
             "pending_frames": self.slots.pending(),

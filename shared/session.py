@@ -214,19 +214,24 @@ def add_session_args(parser: argparse.ArgumentParser, *, mode: Mode) -> None:
     parser.set_defaults(zenoh_default_mode=mode)
     group.add_argument(
         "--listen", action="append", default=[], metavar="ENDPOINT",
-        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+        help="endpoint to listen on, e.g. tls/0.0.0.0:7447 (repeatable; default: none)",
     )  # fmt: skip
     group.add_argument(
         "--connect", action="append", default=[], metavar="ENDPOINT",
-        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
+        help="endpoint to connect to, e.g. tls/192.168.1.10:7447 (repeatable; default: none)",
     )  # fmt: skip
     group.add_argument(
         "--scouting", action="store_true", help="enable multicast scouting (off by default)"
     )
-    group.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a zenoh json5 file")
-    group.add_argument("--tls-root-ca", type=Path, metavar="PEM", help="CA that signs peers")
-    group.add_argument("--tls-cert", type=Path, metavar="PEM", help="this side's certificate")
-    group.add_argument("--tls-key", type=Path, metavar="PEM", help="this side's private key")
+    group.add_argument(
+        "--zenoh-config", type=Path, metavar="FILE", help="a zenoh json5 file (default: none)"
+    )
+    none = " (default: none)"
+    group.add_argument("--tls-root-ca", type=Path, metavar="PEM", help="CA that signs peers" + none)
+    group.add_argument(
+        "--tls-cert", type=Path, metavar="PEM", help="this side's certificate" + none
+    )
+    group.add_argument("--tls-key", type=Path, metavar="PEM", help="this side's private key" + none)
     group.add_argument("--mtls", action="store_true", help="require certificates on both sides")
 
 

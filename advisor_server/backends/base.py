@@ -10,7 +10,7 @@ import asyncio
 import concurrent.futures
 import dataclasses
 from collections.abc import Callable
-from typing import Any, Protocol, TypeVar
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -62,6 +62,16 @@ class Backend(Protocol):
         ...
 
     async def close(self) -> None: ...
+
+
+@runtime_checkable
+class ReportsHealth(Protocol):
+    """A backend that can say why it is not ready (one that talks to a model server)."""
+
+    @property
+    def health(self) -> str | None:
+        """None when it can answer; else one line naming what is wrong and where."""
+        ...
 
 
 class WorkerThreads:

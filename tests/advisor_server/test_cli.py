@@ -177,3 +177,12 @@ def test_insecure_http_is_a_flag_only(tmp_path: Path) -> None:
     path.write_text('{"insecure_http": true}')
     with pytest.raises(ConfigError, match="insecure_http"):
         config_from_args(["--config", str(path)])
+
+
+def test_help_shows_every_default() -> None:
+    from advisor_server.cli import build_parser
+
+    for action in build_parser()._actions:
+        if not action.option_strings or action.nargs == 0:  # --help and on/off switches
+            continue
+        assert action.help is not None and "default" in action.help, action.option_strings

@@ -59,7 +59,7 @@ def test_metrics_and_status_after_traffic(start_server: Start, car: Car) -> None
     (vehicle,) = status["vehicles"]
     assert vehicle["vehicle"] == "car-1" and vehicle["frames_received"] == 4
     assert vehicle["instruction"]["command"] == "RIGHT" and vehicle["instruction"]["age_s"] >= 0
-    assert status["backend"] == {"name": "oracle", "model": "ground-truth"}
+    assert status["backend"] == {"name": "oracle", "model": "ground-truth", "unready_reason": None}
     image = httpx.get(f"{server.http_url}/v1/vehicles/car-1/frame.jpg")
     assert image.headers["content-type"] == "image/jpeg" and image.content == JPEG
     assert httpx.get(f"{server.http_url}/v1/vehicles/nobody/frame.jpg").status_code == 404

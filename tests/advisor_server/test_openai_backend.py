@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import json
+import logging
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -14,11 +15,12 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 import cv2
+import httpx
 import numpy as np
 import pytest
 
 from advisor_server import AdvisorServer, BackendError, OpenAIOptions
-from advisor_server.backends import AdviceRequest
+from advisor_server.backends import AdviceRequest, openai_chat
 from advisor_server.backends.openai_chat import OpenAIBackend, build_request
 from advisor_server.prompts import COT, load_prompt
 from shared import Command
@@ -218,15 +220,46 @@ def test_slow_reply_times_out(vllm: FakeVLLM) -> None:
 
 
 def test_readiness_follows_the_model_server(vllm: FakeVLLM) -> None:
-    async def ready(base_url: str) -> bool:
-        backend = OpenAIBackend(OpenAIOptions(base_url=base_url, model=MODEL), timeout_s=1)
+    async def health(base_url: str, model: str = MODEL) -> tuple[bool, str | None]:
+        backend = OpenAIBackend(OpenAIOptions(base_url=base_url, model=model), timeout_s=1)
+        await backend.start()  # an unreachable server does not stop the start
         try:
-            return await backend.ready()
+            return await backend.ready(), backend.health
         finally:
             await backend.close()
 
-    assert asyncio.run(ready(vllm.base_url))
-    assert not asyncio.run(ready("http://127.0.0.1:9/v1"))
+    assert asyncio.run(health(vllm.base_url)) == (True, None)
+    ready, why = asyncio.run(health("http://127.0.0.1:9/v1"))
+    assert not ready and why is not None
+    assert why.startswith("cannot reach the model server at http://127.0.0.1:9/v1")
+    ready, why = asyncio.run(health(vllm.base_url, model="other-model"))
+    assert not ready and why is not None and "does not serve --model 'other-model'" in why
+    assert MODEL in why and vllm.base_url in why
+
+
+def test_the_model_server_is_checked_again_and_errors_name_it(
+    vllm: FakeVLLM, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    monkeypatch.setattr(openai_chat, "HEALTH_EVERY_S", 0.05)
+    caplog.set_level(logging.INFO, logger="advisor_server.backends.openai_chat")
+    url = vllm.base_url
+
+    async def scenario() -> list[bool]:
+        backend = OpenAIBackend(options(vllm), timeout_s=1)
+        await backend.start()
+        seen = [await backend.ready()]
+        vllm.close()  # the model server goes away: the next checks find that out
+        await asyncio.sleep(0.5)
+        seen.append(await backend.ready())
+        with pytest.raises(BackendError) as caught:
+            await backend.advise(AdviceRequest(JPEG, np.zeros((32, 64, 3), np.uint8), PROMPT))
+        assert caught.value.reason == "connection" and url in str(caught.value)
+        await backend.close()
+        return seen
+
+    assert asyncio.run(scenario()) == [True, False]
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert warnings == [f"cannot reach the model server at {url}: Connection error."]
 
 
 def test_through_the_server_over_zenoh(vllm: FakeVLLM, loopback: Loopback, car: Car) -> None:
@@ -243,3 +276,18 @@ def test_through_the_server_over_zenoh(vllm: FakeVLLM, loopback: Loopback, car: 
         (late,) = car.collect(1)
         assert late.command is None and late.frame_seq == 2
         assert server.stats.backend_errors.get(reason="timeout") == 1
+
+
+def test_readyz_names_the_unreachable_model_server(loopback: Loopback) -> None:
+    from tests.advisor_server.conftest import server_config
+
+    dead = OpenAIOptions(base_url="http://127.0.0.1:9/v1", model=MODEL)
+    config = server_config(loopback, backend="openai", openai=dead, http=("127.0.0.1", 0))
+    with AdvisorServer(config, session=loopback.server) as server:
+        assert server.http_url is not None
+        reply = httpx.get(server.http_url + "/readyz", timeout=5)
+        status = server.status()
+    assert reply.status_code == 503
+    body = reply.json()
+    assert body["ready"] is False and "http://127.0.0.1:9/v1" in body["reason"]
+    assert status["backend"]["unready_reason"] == body["reason"]
