@@ -170,8 +170,9 @@ def _static(name: str) -> str:
 
 
 async def _event_stream(server: ServerView, request: Request) -> AsyncIterator[str]:
-    """Server-sent events: the vehicles that changed, at most every EVENT_PERIOD_S."""
-    seen_version = 0
+    """Server-sent events: the vehicles that changed, at most every EVENT_PERIOD_S; the first
+    event comes at once, cars or none, so a page shows the backend before any car appears."""
+    seen_version = -1
     last_sent = time.monotonic()
     while not server.stopping and not await request.is_disconnected():
         version, changed = server.vehicle_changes(seen_version)

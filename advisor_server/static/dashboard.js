@@ -67,6 +67,9 @@ function connect() {
     data.vehicles.forEach(show);
     const s = data.summary;
     document.getElementById("backend").textContent = `${s.backend} / ${s.model} · ${s.inflight} in flight`;
+    const waiting = document.getElementById("waiting");
+    waiting.hidden = document.getElementById("vehicles").children.length > 0;
+    waiting.textContent = `Waiting for cars: no car has sent this advisor (${s.backend} / ${s.model}) a frame yet.`;
     const dropped = Object.entries(s.dropped).map(([k, v]) => `${k} ${v}`).join(", ");
     document.getElementById("dropped").textContent = dropped ? `dropped: ${dropped}` : "";
     document.body.dataset.updates = String(Number(document.body.dataset.updates) + 1);

@@ -382,7 +382,10 @@ class ControlLoop:
             self.deadlines_missed += missed
             if missed and time.monotonic() - last_lag_log_s >= 1.0:
                 last_lag_log_s = time.monotonic()
-                log.warning(
+                log.log(
+                    # Where late ticks stop nothing (a simulator waits for them), a caller
+                    # sums them up at the end (deadlines_missed) rather than warn each second.
+                    logging.WARNING if guard is not None else logging.DEBUG,
                     "loop lagging: %.1f ms late (%d deadlines missed of %d ticks)",
                     keeper.last_lag_s * 1e3,
                     keeper.missed_deadlines,

@@ -116,3 +116,29 @@ def test_dashboard_shows_frame_and_instruction(start_server: Start, car: Car) ->
         browser.close()
     assert "fake says LEFT" in dom and "frame 2" in dom
     assert len(shot) > 1000  # a rendered page, not an empty one
+
+
+def test_the_first_event_comes_at_once_even_with_no_car(start_server: Start) -> None:
+    server = start_server(http=("127.0.0.1", 0))
+    with httpx.stream("GET", f"{server.http_url}/v1/events", timeout=5) as stream:
+        lines = stream.iter_lines()
+        assert next(lines) == "event: update"
+        data = json.loads(next(lines).removeprefix("data: "))
+    assert data["vehicles"] == [] and data["summary"]["backend"] == "oracle"
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (apt-get install chromium)")
+def test_dashboard_says_it_waits_for_cars_and_names_the_backend(
+    start_server: Start, car: Car
+) -> None:
+    server = start_server(FakeBackend(), http=("127.0.0.1", 0))
+    browser = Browser()
+    try:
+        browser.open(f"{server.http_url}/")
+        waiting = "document.getElementById('waiting')"
+        assert browser.wait_for(f"{waiting}.textContent.includes('fake / fake-1')")
+        assert browser.evaluate(f"{waiting}.hidden") is False
+        car.send(frame("car-late", 1, {"answer": "LEFT"}))
+        assert browser.wait_for(f"{waiting}.hidden === true")
+    finally:
+        browser.close()

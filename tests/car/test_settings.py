@@ -77,3 +77,13 @@ def test_the_deadline_stop_defaults_by_platform() -> None:
     assert DriveSettings().missed_deadlines_limit(stepped=False) == 5
     assert DriveSettings().missed_deadlines_limit(stepped=True) == 0
     assert DriveSettings(max_missed_deadlines=2).missed_deadlines_limit(stepped=True) == 2
+
+
+def test_the_eval_table_names_every_setting_given() -> None:
+    parser = build_parser()
+    argv = ["eval", "--scenario", "zigzag", "--advisor", "server", "--backend", "oracle",
+            "--latency", "2", "--max-age", "3.5", "--inflight", "4"]  # fmt: skip
+    assert single_batch(parser.parse_args(argv)).name == (
+        "zigzag oracle, latency 2 s, inflight 4, max-age 3.5 s"
+    )
+    assert single_batch(parser.parse_args(["eval", "--scenario", "S010"])).name == "S010 vision"

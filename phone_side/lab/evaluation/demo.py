@@ -21,10 +21,14 @@ from shared import CodriverError, Command, Mode, add_setting_args, given_setting
 
 if TYPE_CHECKING:
     from phone_side.car.control_loop import Policy, TickReport
-    from phone_side.lab.sim.hallway_sim import Outcome
+    from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
     from phone_side.lab.sim.scenario import Scenario
 
 GIF_EVERY_N_TICKS = 3  # 10 frames/s at the 30 Hz loop rate
+GIF_MAX_BYTES = 1_000_000
+# (keep every n-th frame, scale) tried in turn until the GIF fits GIF_MAX_BYTES
+GIF_FITS = ((1, 1.0), (2, 1.0), (2, 0.75), (3, 0.75), (4, 0.5), (8, 0.5))
+PROGRESS_EVERY_S = 2.0
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -52,6 +56,7 @@ class Recording:
     ages_s: list[float] = field(default_factory=list)
     ticks: int = 0
     advised: int = 0
+    deadlines_missed: int = 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -140,13 +145,44 @@ def _drive(
 
         max_s = args.max_seconds or scenario.timeout_s + 1.0
         print(f"driving {scenario.name} in real time at {settings.rate_hz:g} Hz (Ctrl-C stops)")
+        progress = Progress(scenario.goal_x_m, sim)
+
+        def on_tick_with_progress(report: TickReport) -> None:
+            on_tick(report)
+            progress(report, recording)
+
         loop.run(
             threading.Event(),
             max_ticks=int(max_s * settings.rate_hz),
             until=lambda: platform.done,
-            on_tick=on_tick,
+            on_tick=on_tick_with_progress,
         )
+        recording.deadlines_missed = loop.deadlines_missed
         return recording, platform.outcome
+
+
+class Progress:
+    """One line every PROGRESS_EVERY_S of driving: time, distance to the goal, what drives."""
+
+    def __init__(self, goal_x_m: float, sim: HallwaySim) -> None:
+        self.goal_x_m = goal_x_m
+        self.sim = sim
+        self._next_s = PROGRESS_EVERY_S
+
+    def __call__(self, report: TickReport, recording: Recording) -> None:
+        t_s = self.sim.t_s
+        if t_s < self._next_s:
+            return
+        self._next_s += PROGRESS_EVERY_S
+        decision, age = report.decision, report.instruction_age_s
+        command = f" {decision.command.value}" if decision.command is not None else ""
+        held = f" ({age:.2f} s old)" if age is not None else ""
+        print(
+            f"  {t_s:5.1f} s  x {self.sim.pose[0]:5.1f} of {self.goal_x_m:.1f} m  "
+            f"{decision.mode.value}{command}{held}; "
+            f"{recording.advised / recording.ticks:.0%} of ticks advised so far",
+            flush=True,
+        )
 
 
 def _overlay(image_rgb: np.ndarray, report: TickReport) -> np.ndarray:
@@ -172,8 +208,6 @@ def _report(
     recording: Recording,
     outcome: Outcome | None,
 ) -> None:
-    from PIL import Image
-
     kind = "timeout" if outcome is None else outcome.kind
     detail = outcome.detail if outcome is not None and outcome.kind == "collision" else ""
     t_s = recording.ticks / settings.rate_hz if outcome is None else outcome.t_s
@@ -186,15 +220,43 @@ def _report(
               f"p90 {np.percentile(ages, 90):.2f} s, max {ages.max():.2f} s")  # fmt: skip
     else:
         print()
+    if recording.deadlines_missed:
+        print(
+            f"{recording.deadlines_missed} of {recording.ticks} ticks ran past their "
+            f"{1e3 / settings.rate_hz:.0f} ms period on this machine; the simulated car waited "
+            "for them (on a car, missed deadlines in a row stop it)"
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     gif = args.out / f"{args.scenario}-camera.gif"
     if recording.frames:
-        images = [Image.fromarray(frame) for frame in recording.frames]
-        images[0].save(gif, save_all=True, append_images=images[1:], duration=100, loop=0)
-        print(f"camera view with instructions: {gif}")
+        size = write_gif(gif, recording.frames, 1000 * GIF_EVERY_N_TICKS / settings.rate_hz)
+        print(f"camera view with instructions: {gif} ({size / 1e6:.2f} MB)")
     plot = args.out / f"{args.scenario}-path.png"
     _plot_path(plot, args, recording, f"{kind} after {t_s:.1f} s, advised {advised:.0%}")
     print(f"top-down path: {plot}")
+
+
+def write_gif(path: Path, frames: list[np.ndarray], frame_ms: float) -> int:
+    """An animated GIF of `frames` in real time, under GIF_MAX_BYTES where GIF_FITS allows
+    (fewer frames, then smaller ones); returns its size in bytes."""
+    from PIL import Image
+
+    for every, scale in GIF_FITS:
+        images = []
+        for frame in frames[::every]:
+            image = Image.fromarray(frame)
+            if scale != 1.0:
+                size = (round(image.width * scale), round(image.height * scale))
+                image = image.resize(size, Image.Resampling.LANCZOS)
+            # 64 colours without dithering: renders keep their look, frames compress well.
+            images.append(image.quantize(64, dither=Image.Dither.NONE))
+        images[0].save(
+            path, save_all=True, append_images=images[1:], duration=round(frame_ms * every),
+            loop=0, optimize=True,
+        )  # fmt: skip
+        if path.stat().st_size <= GIF_MAX_BYTES:
+            break
+    return path.stat().st_size
 
 
 def _plot_path(path: Path, args: argparse.Namespace, recording: Recording, result: str) -> None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from phone_side.car.settings import DriveSettings
-from shared import DEFAULT_PREFIX, setting
+from shared import DEFAULT_PREFIX, declared, setting
 
 AdvisorKind = Literal["none", "server", "fixed"]
 
@@ -46,6 +46,21 @@ class TrialSettings:
         own = dataclasses.asdict(self)
         driving = own.pop("driving")
         return {**own, **driving}
+
+    def flags_changed(self) -> str:
+        """The settings that differ from their defaults, as flags with their units
+        ("latency 2 s, max-age 3 s"); empty when all are defaults."""
+        values = self.changed()
+        parts = []
+        for item in (*declared(TrialSettings), *declared(DriveSettings)):
+            if item.name not in values:
+                continue
+            value = values[item.name]
+            text = f"{value:g}" if isinstance(value, float) else str(value)
+            parts.append(
+                f"{item.flag.removeprefix('--')} {text}{' s' if item.spec.unit == 's' else ''}"
+            )
+        return ", ".join(parts)
 
     def changed(self) -> dict[str, object]:
         """The fields that differ from their defaults (a new field leaves old keys alone)."""

@@ -88,8 +88,11 @@ def single_batch(args: argparse.Namespace) -> Batch:
         seeds = tuple(range(args.seed, args.seed + args.trials))
         return Batch(f"{args.scenario} fixed {args.command}", settings, seeds, None)
     backend = args.backend if args.advisor == "server" else None
-    name = f"{args.scenario} {backend or 'none'}"
-    return _batch(name, _base(args, args.scenario), backend, args)
+    batch = _batch(
+        f"{args.scenario} {backend or 'none'}", _base(args, args.scenario), backend, args
+    )
+    changes = batch.settings.flags_changed()
+    return replace(batch, name=f"{batch.name}, {changes}") if changes else batch
 
 
 def paper_suite(args: argparse.Namespace) -> list[Batch]:

@@ -17,6 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon, Rectangle
 
 from phone_side.lab.sim.car import CAR
@@ -135,6 +136,17 @@ def draw_map(
         )
     for (x0, y0, c), (x1, y1, _) in itertools.pairwise(path):
         ax.plot([x0, x1], [y0, y1], color=_SIDE_COLORS[c], lw=1.8)
+    used = {c for _, _, c in path}
+    if used:
+        legend = [
+            Line2D([], [], color=_SIDE_COLORS[c], lw=1.8, label=f"driving {c.value}")
+            for c in Command
+            if c in used
+        ]
+        ax.legend(
+            handles=legend, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8,
+            title="path", title_fontsize=8,
+        )  # fmt: skip
     x, y, yaw = pose
     ax.add_patch(Polygon(_car_corners(x, y, yaw), closed=True, color="black"))
     ax.axvline(scenario.goal_x_m, color="green", ls="--")

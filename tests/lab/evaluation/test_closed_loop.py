@@ -5,10 +5,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from phone_side.car.settings import DriveSettings
 from phone_side.cli import main
+from phone_side.lab.evaluation.demo import GIF_MAX_BYTES, write_gif
 from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
 from phone_side.lab.evaluation.settings import TrialSettings
 from phone_side.lab.evaluation.trial import Driver
@@ -77,6 +79,45 @@ def test_demo_drives_with_the_advisor_and_writes_its_pictures(
     assert not advised.startswith("advised 0%")
     assert (tmp_path / "zigzag-camera.gif").stat().st_size > 10_000
     assert (tmp_path / "zigzag-path.png").stat().st_size > 10_000
+    assert any(" of 12.5 m " in line for line in out.splitlines())  # the progress line
+    assert "pybullet build time" not in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "names"),
+    [
+        (["--scenario", "no-such-scene"], "no-such-scene"),
+        (["--policy", "/no/such/policy.pt"], "/no/such/policy.pt"),
+    ],
+)
+def test_demo_errors_are_one_line_before_any_advisor_starts(
+    argv: list[str], names: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["demo", *argv]) == 2
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert (
+        len(lines) == 1 and lines[0].startswith("codriver-car demo: error:") and names in lines[0]
+    )
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_eval_names_a_missing_policy_in_one_line(
+    workers: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["eval", "--scenario", "zigzag", "--advisor", "server", "--backend", "oracle",
+            "--trials", "2", "--workers", workers, "--policy", "/no/such/policy.pt"]  # fmt: skip
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    (line,) = captured.out.strip().splitlines()
+    assert line == "codriver-car eval: error: policy checkpoint not found: /no/such/policy.pt"
+    assert "Traceback" not in captured.err
+
+
+def test_the_demo_gif_fits_in_a_megabyte(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (160, 320, 3), dtype=np.uint8) for _ in range(220)]
+    size = write_gif(tmp_path / "noise.gif", frames, 100.0)
+    assert size <= GIF_MAX_BYTES
 
 
 def test_the_fixed_advisor_drives_one_row_of_the_policy(random_policy: Path) -> None:
