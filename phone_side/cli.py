@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     if missing:  # a lab command on a car install, say: one line, before anything starts
         print(
             f"codriver-car {args.subcommand}: error: it is a lab command, and this install lacks "
-            f"{', '.join(missing)}: pip install 'codriver[{args.extra}]'"
+            f"{', '.join(missing)}: pip install -e '.[{args.extra}]'"
         )
         return 2
     try:

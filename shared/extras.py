@@ -34,11 +34,11 @@ def missing_extra(err: ModuleNotFoundError) -> str | None:
     extra = EXTRA_OF.get(module)
     if extra is None:
         return None
-    return f"{module} is not installed here; it comes with pip install 'codriver[{extra}]'"
+    return f"{module} is not installed here; it comes with pip install -e '.[{extra}]'"
 
 
 def missing_for(extra: str) -> list[str]:
-    """The distributions `pip install 'codriver[extra]'` names (its own and those of the
+    """The distributions `pip install -e '.[extra]'` names (its own and those of the
     extras it includes) that this machine lacks, read from the installed codriver's metadata;
     empty where codriver runs uninstalled."""
     try:

@@ -1,6 +1,6 @@
 """A local Hugging Face image-text-to-text model (LLaVA-style, Qwen-VL-style) from a directory.
 
-`transformers` is an optional dependency (`pip install codriver[transformers]`), imported only
+`transformers` is an optional dependency (`pip install -e '.[transformers]'`), imported only
 when this backend starts. Loading never touches the network (`local_files_only`). One worker
 thread: generate() on one model is not made for concurrent calls.
 """
@@ -40,7 +40,7 @@ class TransformersBackend:
         except ImportError as err:
             raise ConfigError(
                 "--backend transformers needs the optional dependency: "
-                "pip install 'codriver[transformers]'"
+                "pip install -e '.[transformers]'"
             ) from err
         if not self.model_dir.is_dir():
             raise ConfigError(f"--model-dir {self.model_dir} is not a directory")

@@ -16,7 +16,7 @@ SERVER_AND_LAB = {"fastapi", "uvicorn", "openai", "pybullet", "gymnasium", "matp
 
 
 def closure(extras: set[str]) -> set[str]:
-    """Canonical names of everything `pip install 'codriver[extras]'` installs."""
+    """Canonical names of everything `pip install -e '.[extras]'` installs."""
     seen: set[str] = set()
     todo = [("codriver", frozenset(extras))]
     expanded: set[tuple[str, frozenset[str]]] = set()
@@ -83,7 +83,7 @@ def test_a_command_missing_a_package_says_which_extra_in_one_line(
     assert main(["sim", "list"]) == 2
     assert capsys.readouterr().out.strip() == (
         "codriver-car sim: error: pybullet is not installed here; it comes with "
-        "pip install 'codriver[lab]'"
+        "pip install -e '.[lab]'"
     )
 
 
@@ -103,7 +103,7 @@ def test_what_an_extra_lacks_is_read_from_the_installed_metadata(
     monkeypatch.setattr(shared.extras, "distribution", without_pybullet)
     assert missing_for("lab") == ["pybullet"] and missing_for("car") == []
     assert main(["demo"]) == 2  # refused before any advisor process starts
-    assert "lacks pybullet: pip install 'codriver[lab]'" in capsys.readouterr().out
+    assert "lacks pybullet: pip install -e '.[lab]'" in capsys.readouterr().out
 
 
 def test_the_refusal_names_the_command_even_one_with_a_command_flag(

@@ -46,6 +46,6 @@ def load_policy(
 def _require(module: str, what: str, extra: str) -> None:
     if importlib.util.find_spec(module) is None:
         raise CheckpointError(
-            f"{what}, and {module} is not installed: pip install 'codriver[{extra}]', or "
+            f"{what}, and {module} is not installed: pip install -e '.[{extra}]', or "
             "drive an export that fits this install (docs/car.md, a car without torch)"
         )

@@ -74,7 +74,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--out",
         type=Path,
         metavar="DIR",
-        help="suite: write results.json, results.md, latency.png here",
+        help="suite: write results.json, results.md and a plot here (paper: latency.png, "
+        "tuning: settings.png)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
