@@ -186,3 +186,15 @@ def test_help_shows_every_default() -> None:
         if not action.option_strings or action.nargs == 0:  # --help and on/off switches
             continue
         assert action.help is not None and "default" in action.help, action.option_strings
+
+
+def test_an_endpoint_where_nothing_listens_is_named() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    done = subprocess.run(
+        [sys.executable, "-m", "advisor_server.cli", "--mode", "client", "--connect", endpoint,
+         "--http", "off"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2
+    (line,) = [li for li in done.stderr.splitlines() if li.startswith("codriver-server:")]
+    assert endpoint in line and ".rs:" not in line and "Traceback" not in done.stderr

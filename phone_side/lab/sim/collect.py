@@ -228,10 +228,9 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from phone_side.lab.sim.scenario import ScenarioError
 
     if args.routes < 1 or not math.isfinite(args.noise) or args.noise < 0:
-        log.error("--routes must be >= 1 and --noise >= 0")
+        print("codriver-car collect: error: --routes must be >= 1 and --noise >= 0")
         return 2
     try:
         summary = collect(
@@ -243,9 +242,6 @@ def run(args: argparse.Namespace) -> int:
             noise=SteeringNoise(scale=args.noise),
             progress=not args.no_progress,
         )
-    except ScenarioError as e:
-        log.error("%s", e)
-        return 2
     except KeyboardInterrupt:
         log.warning("interrupted: complete routes are kept; rerun the same command to continue")
         return 130
