@@ -45,7 +45,7 @@ def test_a_camera_that_does_not_fit_the_policy_is_one_line(
     """A phone-sized video (640x480) and the shipped policy, trained on the simulator's
     320x160 renders: the drive stops at the first frame and says which sizes disagree."""
     video = tmp_path / "phone.avi"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), 30, (640, 480))
     for value in range(30):
         writer.write(np.full((480, 640, 3), value * 8, np.uint8))
     writer.release()
