@@ -20,6 +20,8 @@ from phone_side.car.settings import DriveSettings
 from shared import CodriverError, Command, Mode, add_setting_args, given_settings
 
 if TYPE_CHECKING:
+    from PIL import Image
+
     from phone_side.car.control_loop import Policy, TickReport
     from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
     from phone_side.lab.sim.scenario import Scenario
@@ -241,15 +243,11 @@ def write_gif(path: Path, frames: list[np.ndarray], frame_ms: float) -> int:
     (fewer frames, then smaller ones); returns its size in bytes."""
     from PIL import Image
 
+    quantized: dict[float, list[Image.Image]] = {}  # per scale, each frame once
     for every, scale in GIF_FITS:
-        images = []
-        for frame in frames[::every]:
-            image = Image.fromarray(frame)
-            if scale != 1.0:
-                size = (round(image.width * scale), round(image.height * scale))
-                image = image.resize(size, Image.Resampling.LANCZOS)
-            # 64 colours without dithering: renders keep their look, frames compress well.
-            images.append(image.quantize(64, dither=Image.Dither.NONE))
+        if scale not in quantized:
+            quantized[scale] = [_gif_frame(Image.fromarray(frame), scale) for frame in frames]
+        images = quantized[scale][::every]
         images[0].save(
             path, save_all=True, append_images=images[1:], duration=round(frame_ms * every),
             loop=0, optimize=True,
@@ -257,6 +255,16 @@ def write_gif(path: Path, frames: list[np.ndarray], frame_ms: float) -> int:
         if path.stat().st_size <= GIF_MAX_BYTES:
             break
     return path.stat().st_size
+
+
+def _gif_frame(image: Image.Image, scale: float) -> Image.Image:
+    """Scaled, then 64 colours without dithering: renders keep their look and compress well."""
+    from PIL import Image
+
+    if scale != 1.0:
+        size = (round(image.width * scale), round(image.height * scale))
+        image = image.resize(size, Image.Resampling.LANCZOS)
+    return image.quantize(64, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
 
 
 def _plot_path(path: Path, args: argparse.Namespace, recording: Recording, result: str) -> None:
