@@ -137,8 +137,10 @@ def frame_callback(
     slots: LatestSlots,
     on_received: Callable[[], None],
     on_dropped: Callable[[str, str], None],
+    owns: Callable[[str], bool] = lambda vehicle: True,
 ) -> Callable[[zenoh.Sample], None]:
-    """The subscriber callback: vehicle id from the key, size check, copy, hand-off."""
+    """The subscriber callback: vehicle id from the key, size check, whether this replica
+    answers that car (`owns`, advisor_server.fleet), copy, hand-off."""
 
     def on_sample(sample: zenoh.Sample) -> None:
         t_recv_ns = time.monotonic_ns()
@@ -150,6 +152,9 @@ def frame_callback(
             return
         if len(sample.payload) > MAX_MESSAGE_BYTES:
             on_dropped("too_large", f"frame from {vehicle} over {MAX_MESSAGE_BYTES} bytes")
+            return
+        if not owns(vehicle):
+            on_dropped("not_owner", vehicle)
             return
         offer = slots.offer(RawFrame(vehicle, sample.payload.to_bytes(), t_recv_ns))
         if offer is Offer.SUPERSEDED:

@@ -18,8 +18,9 @@ from typing import Any
 import zenoh
 
 from advisor_server.backends import Advice, AdviceRequest, Backend, BackendError, make_backend
-from advisor_server.backends.base import ReportsHealth, WorkerThreads
+from advisor_server.backends.base import Constrained, ReportsHealth, WorkerThreads
 from advisor_server.config import ServerConfig
+from advisor_server.fleet import Fleet
 from advisor_server.intake import LatestSlots, OncePerInterval, RawFrame, frame_callback
 from advisor_server.metrics import Gauge, Labels, render
 from advisor_server.prompts import load_prompt
@@ -80,6 +81,7 @@ class AdvisorServer:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._decoders = WorkerThreads(max(1, min(config.max_concurrency, 4)), "jpeg")
         self.slots = LatestSlots(self._wake_from_zenoh, config.max_vehicles)
+        self.fleet = Fleet(self.keys, config.server_id)
         self.scheduler = Scheduler(
             self.slots,
             self._judge_frame,
@@ -160,19 +162,25 @@ class AdvisorServer:
             await self.backend.start()
             cleanup.push_async_callback(self.backend.close)
             cleanup.callback(self._undeclare_publishers)
-            token = session.liveliness().declare_token(
-                self.keys.advisor_token(self.config.server_id)
-            )
-            cleanup.callback(token.undeclare)
             if self.config.http is not None:
                 http_task = await self._start_http()
                 cleanup.push_async_callback(self._stop_http, http_task)
             cleanup.push_async_callback(self.scheduler.close, STOP_GRACE_S)
+            # Watch the other replicas before taking frames, answer before announcing: a
+            # replica coming back answers its cars before the others hand them over (a few
+            # frames answered twice, never a gap).
+            watcher = self.fleet.watch(session)
+            cleanup.callback(watcher.undeclare)
             callback = frame_callback(
-                self.keys, self.slots, self.stats.frames_received.inc, self._dropped
-            )
+                self.keys, self.slots, self.stats.frames_received.inc, self._dropped,
+                self.fleet.owns,
+            )  # fmt: skip
             subscriber = session.declare_subscriber(self.keys.all_of("frame"), callback)
             cleanup.callback(subscriber.undeclare)
+            token = session.liveliness().declare_token(
+                self.keys.advisor_token(self.config.server_id)
+            )
+            cleanup.callback(token.undeclare)
             housekeeping = asyncio.create_task(self._housekeeping())
             cleanup.callback(housekeeping.cancel)
             self._started.set()
@@ -236,9 +244,10 @@ class AdvisorServer:
                 loop.call_soon_threadsafe(self.scheduler.wake)
 
     def _dropped(self, reason: str, detail: str) -> None:
-        """A frame not answered; any thread. Superseded is normal, the rest is logged."""
+        """A frame not answered; any thread. Superseded and another replica's car are normal,
+        the rest is logged."""
         self.stats.frames_dropped.inc(reason=reason)
-        if reason != "superseded":
+        if reason not in ("superseded", "not_owner"):  # both normal, both counted
             self._warn.warn(reason, f"dropped a frame ({reason}): {detail}")
 
     # ---- judging one frame ------------------------------------------------------------------
@@ -392,6 +401,8 @@ class AdvisorServer:
 
     def summary(self) -> dict[str, Any]:
         return {
+            "server": self.config.server_id,
+            "live_advisors": self.fleet.live,
             "backend": self.backend.name,
             "model": self.backend.model,
             "inflight": self.scheduler.active,
@@ -445,12 +456,21 @@ class AdvisorServer:
                 "name": self.backend.name,
                 "model": self.backend.model,
                 "unready_reason": self.unready_reason(),
+                **(
+                    {"constrain": self.backend.constrain}
+                    if isinstance(self.backend, Constrained)
+                    else {}
+                ),
             },
             "uptime_s": round((now_ns - self.t_start_ns) / 1e9, 3),
             "inflight": self.scheduler.active,
             "pending_frames": self.slots.pending(),
             "frames_dropped": self.stats.frames_dropped.by_label("reason"),
             "instructions": self.stats.instructions.by_label("command"),
+            "fleet": {
+                "live": self.fleet.live,
+                "owned": [v["vehicle"] for v in vehicles if self.fleet.owns(v["vehicle"])],
+            },
             "vehicles": vehicles,
         }
 

@@ -69,16 +69,17 @@ def _car_rules(prefix: str, car: str) -> list[dict[str, object]]:
 
 
 def _advisor_presence_rules(prefix: str) -> list[dict[str, object]]:
-    # An advisor may forget a car's state when the car's token goes away.
-    cars = [f"{prefix}/@vehicle/*"]
+    # An advisor may forget a car's state when the car's token goes away, and it watches the
+    # other advisors' tokens to split the cars among the live replicas (advisor_server.fleet).
+    watched = [f"{prefix}/@vehicle/*", f"{prefix}/@advisor/*"]
     return [
         _rule(
             "advisor-watches-presence",
             "ingress",
             ["declare_liveliness_subscriber", "liveliness_query"],
-            cars,
+            watched,
         ),
-        _rule("advisor-sees-presence", "egress", ["liveliness_token"], cars),
+        _rule("advisor-sees-presence", "egress", ["liveliness_token"], watched),
     ]
 
 

@@ -66,7 +66,8 @@ function connect() {
     const data = JSON.parse(event.data);
     data.vehicles.forEach(show);
     const s = data.summary;
-    document.getElementById("backend").textContent = `${s.backend} / ${s.model} · ${s.inflight} in flight`;
+    const replicas = s.live_advisors.length > 1 ? ` · ${s.server}, one of ${s.live_advisors.length} replicas (${s.live_advisors.join(", ")}); its cars below` : "";
+    document.getElementById("backend").textContent = `${s.backend} / ${s.model} · ${s.inflight} in flight${replicas}`;
     const waiting = document.getElementById("waiting");
     waiting.hidden = document.getElementById("vehicles").children.length > 0;
     waiting.textContent = `Waiting for cars: no car has sent this advisor (${s.backend} / ${s.model}) a frame yet.`;
