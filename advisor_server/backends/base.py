@@ -74,6 +74,16 @@ class ReportsHealth(Protocol):
         ...
 
 
+@runtime_checkable
+class Constrained(Protocol):
+    """A backend that constrains the model's answer, and may have had to stop doing so."""
+
+    @property
+    def constrain(self) -> str:
+        """The constraint in force now ("none" where the model server refused it)."""
+        ...
+
+
 class WorkerThreads:
     """Runs blocking backend work on its own threads.
 

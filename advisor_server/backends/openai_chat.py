@@ -3,7 +3,10 @@
 The prompt text comes before the image in the user message so servers with prefix caching
 reuse it. No SDK retries: the server's own `--timeout` is the whole budget for one frame.
 
-The model server is checked at start and every HEALTH_EVERY_S after (`GET /models`, no
+A server that refuses the requested `--constrain` (HTTP 400 or 422, as `transformers serve`
+does for vLLM's `structured_outputs`) is asked again without it; when that works, the backend
+says so once, with the server's own reason, and carries on unconstrained (`constrain` is what
+is in force). The model server is checked at start and every HEALTH_EVERY_S after (`GET /models`, no
 inference): while it cannot be reached, or does not list the model, `health` says why with
 its URL, /readyz is false with that reason, and the log says so once per change.
 """
@@ -13,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import dataclasses
 import logging
 import os
 from typing import Any
@@ -20,7 +24,7 @@ from typing import Any
 import openai
 
 from advisor_server.backends.base import Advice, AdviceRequest, BackendError
-from advisor_server.config import OpenAIOptions
+from advisor_server.config import Constrain, OpenAIOptions
 from advisor_server.parser import parse_answer
 from shared import Command
 
@@ -28,6 +32,7 @@ log = logging.getLogger(__name__)
 
 DIRECTIONS = [command.value for command in Command]
 HEALTH_EVERY_S = 10.0
+REFUSAL_STATUSES = (400, 422)  # how servers say "I do not know that field"
 HEALTH_TIMEOUT_S = 2.0
 
 ANSWER_SCHEMA: dict[str, Any] = {
@@ -77,6 +82,7 @@ class OpenAIBackend:
         self.options = options
         self.model = options.model
         self.url = options.base_url
+        self.constrain = options.constrain  # in force: "none" once the server refused it
         self.health: str | None = "not checked yet"  # None: reachable, serving the model
         self._watch: asyncio.Task[None] | None = None
         self._client = openai.AsyncOpenAI(
@@ -124,22 +130,43 @@ class OpenAIBackend:
             await self.check_health()
 
     async def advise(self, request: AdviceRequest) -> Advice:
-        kwargs = build_request(self.options, request.prompt, request.jpeg)
         try:
-            reply = await self._client.chat.completions.create(**kwargs)
-        except openai.APITimeoutError:
-            raise BackendError("timeout", "the model server did not answer in time") from None
+            text = await self._complete(request, self.constrain)
         except openai.APIStatusError as err:
-            raise BackendError(f"http_{err.status_code}", f"{self.url}: {_body(err)}") from None
-        except openai.APIConnectionError as err:
-            raise BackendError("connection", f"{self.url}: {err}"[:300]) from None
-        except openai.APIResponseValidationError as err:
-            raise BackendError("bad_reply", str(err)[:200]) from None
-        if not reply.choices:
-            raise BackendError("bad_reply", "no choices in the reply")
-        text = reply.choices[0].message.content or ""
+            if self.constrain == "none" or err.status_code not in REFUSAL_STATUSES:
+                raise self._error(err) from None
+            try:
+                text = await self._complete(request, "none")
+            except openai.APIError:  # not the constraint's fault: report the first error
+                raise self._error(err) from None
+            log.warning(
+                "the model server at %s refused --constrain %s (HTTP %d: %s); asking without "
+                "it from now on", self.url, self.constrain, err.status_code, _body(err),
+            )  # fmt: skip
+            self.constrain = "none"
+        except openai.APIError as err:
+            raise self._error(err) from None
         parsed = parse_answer(text)
         return Advice(parsed.command, text, reason=parsed.reason)
+
+    async def _complete(self, request: AdviceRequest, constrain: Constrain) -> str:
+        options = dataclasses.replace(self.options, constrain=constrain)
+        reply = await self._client.chat.completions.create(
+            **build_request(options, request.prompt, request.jpeg)
+        )
+        if not reply.choices:
+            raise BackendError("bad_reply", "no choices in the reply")
+        return reply.choices[0].message.content or ""
+
+    def _error(self, err: openai.APIError) -> BackendError:
+        """The BackendError for an SDK error, naming the URL and the server's own reason."""
+        if isinstance(err, openai.APITimeoutError):
+            return BackendError("timeout", f"{self.url} did not answer in time")
+        if isinstance(err, openai.APIStatusError):
+            return BackendError(f"http_{err.status_code}", f"{self.url}: {_body(err)}")
+        if isinstance(err, openai.APIConnectionError):
+            return BackendError("connection", f"{self.url}: {err}"[:300])
+        return BackendError("bad_reply", f"{self.url}: {err}"[:300])
 
     async def ready(self) -> bool:
         """As last checked (at most HEALTH_EVERY_S ago): /readyz costs the model server

@@ -19,7 +19,7 @@ import httpx
 import numpy as np
 import pytest
 
-from advisor_server import AdvisorServer, BackendError, OpenAIOptions
+from advisor_server import Advice, AdvisorServer, BackendError, OpenAIOptions
 from advisor_server.backends import AdviceRequest, openai_chat
 from advisor_server.backends.openai_chat import OpenAIBackend, build_request
 from advisor_server.prompts import COT, load_prompt
@@ -142,11 +142,14 @@ def options(fake: FakeVLLM, **overrides: Any) -> OpenAIOptions:
     return OpenAIOptions(**values)
 
 
+def request() -> AdviceRequest:
+    return AdviceRequest(JPEG, np.zeros((32, 64, 3), np.uint8), PROMPT)
+
+
 def ask(backend: OpenAIBackend) -> Any:
     async def run() -> Any:
         try:
-            rgb = np.zeros((32, 64, 3), np.uint8)
-            return await backend.advise(AdviceRequest(JPEG, rgb, PROMPT))
+            return await backend.advise(request())
         finally:
             await backend.close()
 
@@ -194,6 +197,45 @@ def test_vllm_choice_and_reasoning_model_fields(vllm: FakeVLLM) -> None:
     (request,) = vllm.requests
     assert request["structured_outputs"] == {"choice": ["LEFT", "MIDDLE", "RIGHT"]}
     assert request["max_completion_tokens"] == 16 and "max_tokens" not in request
+
+
+def test_a_refused_constraint_is_dropped_once_with_the_servers_reason(
+    vllm: FakeVLLM, caplog: pytest.LogCaptureFixture
+) -> None:
+    """As `transformers serve` answers vLLM's structured_outputs: 422 with its reason."""
+
+    def reply(body: dict[str, Any]) -> tuple[int, dict[str, Any], float]:
+        if "structured_outputs" in body:
+            reason = "Unexpected fields in the request: structured_outputs"
+            return 422, {"error": {"message": reason}}, 0
+        return 200, completion("Final answer: RIGHT"), 0
+
+    vllm.reply = reply
+    caplog.set_level(logging.WARNING, logger="advisor_server.backends.openai_chat")
+    backend = OpenAIBackend(options(vllm, constrain="choice"), timeout_s=5)
+
+    async def three() -> list[Advice]:
+        try:
+            return [await backend.advise(request()) for _ in range(3)]
+        finally:
+            await backend.close()
+
+    answers = asyncio.run(three())
+    assert [a.command for a in answers] == [Command.RIGHT] * 3  # never nil for ever
+    assert backend.constrain == "none"
+    # One refused try, then every request without the constraint.
+    assert ["structured_outputs" in body for body in vllm.requests] == [True, False, False, False]
+    (warning,) = [r.getMessage() for r in caplog.records]
+    assert "refused --constrain choice (HTTP 422: Unexpected fields in the request" in warning
+    assert vllm.base_url in warning
+
+
+def test_an_error_that_is_not_the_constraints_keeps_it(vllm: FakeVLLM) -> None:
+    vllm.reply = lambda body: (400, {"error": {"message": "image too large"}}, 0)
+    backend = OpenAIBackend(options(vllm, constrain="json_schema"), timeout_s=5)
+    with pytest.raises(BackendError, match="image too large"):
+        ask(backend)
+    assert backend.constrain == "json_schema"
 
 
 @pytest.mark.parametrize("status", [400, 429, 500, 503])
@@ -252,7 +294,7 @@ def test_the_model_server_is_checked_again_and_errors_name_it(
         await asyncio.sleep(0.5)
         seen.append(await backend.ready())
         with pytest.raises(BackendError) as caught:
-            await backend.advise(AdviceRequest(JPEG, np.zeros((32, 64, 3), np.uint8), PROMPT))
+            await backend.advise(request())
         assert caught.value.reason == "connection" and url in str(caught.value)
         await backend.close()
         return seen
