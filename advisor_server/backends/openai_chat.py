@@ -6,7 +6,10 @@ reuse it. No SDK retries: the server's own `--timeout` is the whole budget for o
 A server that refuses the requested `--constrain` (HTTP 400 or 422, as `transformers serve`
 does for vLLM's `structured_outputs`) is asked again without it; when that works, the backend
 says so once, with the server's own reason, and carries on unconstrained (`constrain` is what
-is in force). The model server is checked at start and every HEALTH_EVERY_S after (`GET /models`, no
+is in force). One that ignores `response_format` (`transformers serve` again) shows it by
+answering text, not JSON: said once, and the constraint is dropped likewise.
+
+The model server is checked at start and every HEALTH_EVERY_S after (`GET /models`, no
 inference): while it cannot be reached, or does not list the model, `health` says why with
 its URL, /readyz is false with that reason, and the log says so once per change.
 """
@@ -17,6 +20,7 @@ import asyncio
 import base64
 import contextlib
 import dataclasses
+import json
 import logging
 import os
 from typing import Any
@@ -146,6 +150,13 @@ class OpenAIBackend:
             self.constrain = "none"
         except openai.APIError as err:
             raise self._error(err) from None
+        if self.constrain == "json_schema" and not _json_object(text):
+            log.warning(
+                "the model server at %s answered text, not the JSON that --constrain "
+                "json_schema asks for: it ignores response_format; reading its answers "
+                "unconstrained from now on", self.url,
+            )  # fmt: skip
+            self.constrain = "none"
         parsed = parse_answer(text)
         return Advice(parsed.command, text, reason=parsed.reason)
 
@@ -181,12 +192,20 @@ class OpenAIBackend:
         await self._client.close()
 
 
+def _json_object(text: str) -> bool:
+    try:
+        return isinstance(json.loads(text), dict)
+    except ValueError:
+        return False
+
+
 def _body(err: openai.APIStatusError) -> str:
     """The server's own reason: its error message, else the response body, cut short."""
     body = err.body
-    if isinstance(body, dict):
+    if isinstance(body, dict):  # OpenAI's {"error": {"message"}}, FastAPI's {"detail"}
         inner = body.get("error", body)
         message = inner.get("message") if isinstance(inner, dict) else inner
+        message = message if message is not None else body.get("detail")
         text = str(message if message is not None else body)
     else:
         text = err.response.text or str(err.message)
