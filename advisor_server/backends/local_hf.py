@@ -8,6 +8,7 @@ thread: generate() on one model is not made for concurrent calls.
 from __future__ import annotations
 
 import asyncio
+import re
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,16 @@ import numpy as np
 from advisor_server.backends.base import Advice, AdviceRequest, BackendError, WorkerThreads
 from advisor_server.parser import parse_answer
 from shared import ConfigError
+
+
+def missing_for_model(model_dir: Path, err: ImportError) -> str:
+    """One line naming the package a model's code needs and this install lacks."""
+    found = re.search(r"requires the (\w+) library", str(err), re.IGNORECASE)
+    package = (found.group(1).lower() if found else None) or err.name or "a package"
+    return (
+        f"the model in {model_dir} needs {package}, which is not installed here; install the "
+        f"{package} build that matches your torch (docs/advisor.md, the transformers backend)"
+    )
 
 
 class TransformersBackend:
@@ -55,6 +66,8 @@ class TransformersBackend:
             self._model = model.to(self._device)
         except (OSError, ValueError) as err:
             raise ConfigError(f"cannot load a model from {self.model_dir}: {err}") from err
+        except ImportError as err:  # e.g. Qwen-VL's image processor without torchvision
+            raise ConfigError(missing_for_model(self.model_dir, err)) from err
         self._model.train(False)
 
     async def advise(self, request: AdviceRequest) -> Advice:

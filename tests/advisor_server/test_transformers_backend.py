@@ -143,3 +143,27 @@ def test_missing_model_dir_is_a_config_error(tmp_path: Path, loopback: Loopback)
     config = server_config(loopback, backend="transformers", model_dir=tmp_path / "nothing")
     with pytest.raises(ConfigError):
         AdvisorServer(config, session=loopback.server).start()
+
+
+def test_a_package_the_model_needs_is_named_in_one_line(
+    tmp_path: Path, loopback: Loopback, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What a tiny Qwen2-VL gives without torchvision (its image processor needs it): the
+    server names the package instead of dying with a traceback. (Qwen2-VL itself is a check
+    for a GPU box: no torchvision loads beside the CPU torch pinned here.)"""
+    from advisor_server import AdvisorServer
+    from shared import ConfigError
+
+    def needs_torchvision(*args: object, **kwargs: object) -> None:
+        raise ImportError(
+            "Qwen2VLImageProcessorFast requires the Torchvision library but it was not found "
+            "in your environment."
+        )
+
+    monkeypatch.setattr(transformers.AutoProcessor, "from_pretrained", needs_torchvision)
+    config = server_config(loopback, backend="transformers", model_dir=build_tiny_llava(tmp_path))
+    with pytest.raises(ConfigError) as caught:
+        AdvisorServer(config, session=loopback.server).start()
+    message = str(caught.value)
+    assert "needs torchvision, which is not installed here" in message
+    assert "matches your torch" in message and "\n" not in message
