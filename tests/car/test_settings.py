@@ -13,7 +13,7 @@ from phone_side.car.drive_cli import settings_from_args
 from phone_side.car.settings import DriveSettings
 from phone_side.cli import build_parser
 from phone_side.lab.evaluation.settings import TrialSettings
-from phone_side.lab.evaluation.suite import single_batch
+from phone_side.lab.evaluation.suite import paper_suite, single_batch
 from shared import declared, given_settings
 
 NAMES = {item.name for item in declared(DriveSettings)}
@@ -87,3 +87,15 @@ def test_the_eval_table_names_every_setting_given() -> None:
         "zigzag oracle, latency 2 s, inflight 4, max-age 3.5 s"
     )
     assert single_batch(parser.parse_args(["eval", "--scenario", "S010"])).name == "S010 vision"
+
+
+def test_the_paper_suite_puts_the_advisor_under_test_beside_the_oracle() -> None:
+    parser = build_parser()
+    names = [b.name for b in paper_suite(parser.parse_args(["eval", "--suite", "paper"]))]
+    assert "zigzag vision" in names and "zigzag oracle" in names and "zigzag none" in names
+    argv = ["eval", "--suite", "paper", "--backend", "openai", "--model", "qwen2.5-vl-3b"]
+    batches = paper_suite(parser.parse_args(argv))
+    names = [b.name for b in batches]
+    assert "zigzag openai" in names and "zigzag openai latency 2s" in names
+    assert not any("vision" in name for name in names)
+    assert {b.backend for b in batches} == {None, "openai", "oracle"}

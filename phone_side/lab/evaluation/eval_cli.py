@@ -24,7 +24,17 @@ if TYPE_CHECKING:
     from phone_side.lab.evaluation.stats import TrialResult
     from phone_side.lab.evaluation.suite import Batch
 
-BACKENDS = ("vision", "oracle")
+BACKENDS = ("vision", "oracle", "openai", "transformers")
+# codriver-server's own flags for a VLM backend, passed through to the server started for you.
+SERVER_FLAGS = (
+    ("--base-url", "URL", "openai: the model server's API root"),
+    ("--model", "NAME", "openai: the model name it serves"),
+    ("--api-key-env", "VAR", "openai: environment variable with the key"),
+    ("--constrain", "KIND", "openai: none, json_schema or choice"),
+    ("--model-dir", "DIR", "transformers: the model directory"),
+    ("--prompt", "naive|cot|FILE", "the prompt"),
+    ("--max-tokens", "N", "answer length limit"),
+)
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -51,8 +61,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--backend",
         choices=BACKENDS,
         default="vision",
-        help="advisor backend of the server started for you (vision)",
+        help="advisor backend of the server started for you (vision); with --suite paper "
+        "the advisor under test beside the policy alone and the oracle",
     )
+    server = parser.add_argument_group(
+        "the advisor's model (codriver-server's flags; default: the server's)"
+    )
+    for flag, metavar, text in SERVER_FLAGS:
+        server.add_argument(flag, metavar=metavar, help=text)
     parser.add_argument(
         "--connect", metavar="ENDPOINT", help="use this running codriver-server, not a new one"
     )
@@ -173,6 +189,7 @@ def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResul
                     f"eval-{backend}",
                     "--log-level",
                     "WARNING",
+                    *server_flags(args),
                 ]
                 stack.enter_context(ServerProcess(server_args))
                 endpoints.append(endpoint)
@@ -208,6 +225,16 @@ def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResul
         for (index, _, _), batch_results in zip(pending, fresh, strict=True):
             results[index] = _by_seed([*results[index], *batch_results])
         return results
+
+
+def server_flags(args: argparse.Namespace) -> list[str]:
+    """The model flags given to eval, for the codriver-server it starts."""
+    given = []
+    for flag, _, _ in SERVER_FLAGS:
+        value = getattr(args, flag.removeprefix("--").replace("-", "_"))
+        if value is not None:
+            given += [flag, str(value)]
+    return given
 
 
 def _by_seed(results: Iterable[TrialResult]) -> list[TrialResult]:

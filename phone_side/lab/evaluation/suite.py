@@ -11,7 +11,8 @@ from phone_side.lab.evaluation.settings import TrialSettings
 from shared import given_settings
 
 PAPER_SCENARIOS = ("S010", "zigzag", "S110", "S011", "moving-car", "moving-ped", "moving-car-ped")
-PAPER_ADVISORS = (None, "vision", "oracle")  # None: the policy alone
+# None: the policy alone; "vision" stands for the advisor under test (eval's --backend)
+PAPER_ADVISORS = (None, "vision", "oracle")
 LATENCIES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
 TUNED_LATENCIES_S = (1.0, 2.0, 4.0, 8.0)
 ERROR_RATES = (0.1, 0.3, 0.5)  # a wrong answer's chance: how right must a VLM be?
@@ -98,13 +99,17 @@ def single_batch(args: argparse.Namespace) -> Batch:
 def paper_suite(args: argparse.Namespace) -> list[Batch]:
     """The paper's Table 1 / appendix matrix, then the latency sweep on zigzag: naive (one
     frame in flight, no slow-down) for both advisors, and the tuned setting for the oracle;
-    then the oracle made wrong at random, to model a VLM's mistakes."""
+    then the oracle made wrong at random, to model a VLM's mistakes. `--backend` names the
+    advisor under test (vision unless given: a VLM behind openai, or transformers), beside
+    the policy alone and the oracle."""
+    under_test = args.backend if args.backend != "oracle" else "vision"
+    advisors = [under_test if advisor == "vision" else advisor for advisor in PAPER_ADVISORS]
     batches = [
         _batch(f"{scenario} {backend or 'none'}", _base(args, scenario), backend, args)
         for scenario in PAPER_SCENARIOS
-        for backend in PAPER_ADVISORS
+        for backend in advisors
     ]
-    for backend in ("oracle", "vision"):
+    for backend in ("oracle", under_test):
         for latency_s in LATENCIES_S:
             settings = replace(_base(args, "zigzag"), latency_s=latency_s).drive(
                 max_age_s=usable_max_age_s(latency_s)

@@ -143,3 +143,25 @@ def test_a_speed_cap_limits_every_applied_throttle(random_policy: Path) -> None:
 
     assert max(throttles(1.0)) > 0.25  # the policy asks for more than the cap
     assert 0 < max(throttles(0.25)) <= 0.25
+
+
+def test_eval_runs_against_an_openai_compatible_vlm(
+    random_policy: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`--backend openai` with the model's flags: the codriver-server eval starts asks the
+    model server (a stand-in that checks every request as vLLM would) about each frame."""
+    from tests.advisor_server.test_openai_backend import MODEL, FakeVLLM
+
+    monkeypatch.setenv("TEST_VLLM_KEY", "sk-test-key")
+    vllm = FakeVLLM()
+    out = tmp_path / "eval.json"
+    argv = ["eval", "--scenario", "S010", "--trials", "1", "--workers", "1", "--no-progress",
+            "--policy", str(random_policy), "--backend", "openai", "--base-url", vllm.base_url,
+            "--model", MODEL, "--api-key-env", "TEST_VLLM_KEY", "--json", str(out)]  # fmt: skip
+    try:
+        assert main(argv) == 0
+    finally:
+        vllm.close()
+    (batch,) = json.loads(out.read_text())["batches"]
+    assert batch["backend"] == "openai" and batch["advised_share"] > 0
+    assert vllm.requests and not vllm.problems  # real requests, each with its image
