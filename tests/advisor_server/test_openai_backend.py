@@ -333,3 +333,4 @@ def test_readyz_names_the_unreachable_model_server(loopback: Loopback) -> None:
     body = reply.json()
     assert body["ready"] is False and "http://127.0.0.1:9/v1" in body["reason"]
     assert status["backend"]["unready_reason"] == body["reason"]
+    assert status["backend"]["constrain"] == "none"  # the constraint in force
