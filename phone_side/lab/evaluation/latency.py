@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import random
 import threading
 import time
@@ -16,7 +17,11 @@ class LatencyGate:
     waits for it (wall clock, at most `wait_timeout_s`, after which the frame counts as lost).
 
     `error_rate` flips a delivered command to one of the other two at random, to model an
-    unreliable VLM. Answers with no command (nil) are never flipped.
+    unreliable VLM. Answers with no command (nil) are never flipped. With `error_run_s` the
+    misreadings come in runs, as a VLM misreads a scene the same way frame after frame: a
+    two-state chain over capture time, wrong a share `error_rate` of the time in runs of
+    `error_run_s` on average (exponential), each run wrong the same way (the true command
+    turned by the same step).
     """
 
     def __init__(
@@ -24,6 +29,7 @@ class LatencyGate:
         latency_s: float,
         *,
         error_rate: float = 0.0,
+        error_run_s: float = 0.0,
         seed: int = 0,
         wait_timeout_s: float = 30.0,
     ) -> None:
@@ -31,8 +37,13 @@ class LatencyGate:
             raise ValueError("latency_s must be >= 0")
         if not 0.0 <= error_rate <= 1.0:
             raise ValueError("error_rate must be in 0..1")
+        if error_run_s < 0:
+            raise ValueError("error_run_s must be >= 0")
         self.latency_ns = round(latency_s * 1e9)
         self.error_rate = error_rate
+        self.error_run_s = error_run_s
+        self._chain_t_ns: int | None = None  # capture time the run chain last moved to
+        self._misreading = 0  # 0: reading right; 1 or 2: the step a run turns commands by
         self.wait_timeout_s = wait_timeout_s
         self._rng = random.Random(seed)
         self._changed = threading.Condition()
@@ -74,6 +85,7 @@ class LatencyGate:
         """Forget every awaited frame (a new episode); their answers will be ignored."""
         with self._changed:
             self._awaited.clear()
+        self._chain_t_ns, self._misreading = None, 0
 
     @property
     def pending(self) -> int:
@@ -90,8 +102,32 @@ class LatencyGate:
         return self._awaited[key]
 
     def _maybe_flip(self, answer: Instruction) -> Instruction:
-        if answer.command is None or self._rng.random() >= self.error_rate:
+        if answer.command is None:
+            return answer
+        if self.error_run_s > 0:
+            step = self._run_step(answer.t_capture_ns)
+            if not step:
+                return answer
+            commands = list(Command)
+            wrong = commands[(commands.index(answer.command) + step) % len(commands)]
+        elif self._rng.random() < self.error_rate:
+            wrong = self._rng.choice([c for c in Command if c is not answer.command])
+        else:
             return answer
         self.flipped += 1
-        wrong = self._rng.choice([c for c in Command if c is not answer.command])
         return dataclasses.replace(answer, command=wrong)
+
+    def _run_step(self, t_capture_ns: int) -> int:
+        """Move the run chain to `t_capture_ns`; the step of the misreading then, or 0."""
+        p, run_s = self.error_rate, self.error_run_s
+        if self._chain_t_ns is None:  # an episode's first answer: the chain's stationary odds
+            self._misreading = self._rng.choice((1, 2)) if self._rng.random() < p else 0
+        else:
+            dt_s = max(0, t_capture_ns - self._chain_t_ns) / 1e9
+            if self._misreading:
+                if self._rng.random() >= math.exp(-dt_s / run_s):
+                    self._misreading = 0
+            elif p >= 1.0 or self._rng.random() >= math.exp(-dt_s * p / ((1.0 - p) * run_s)):
+                self._misreading = self._rng.choice((1, 2))
+        self._chain_t_ns = t_capture_ns
+        return self._misreading

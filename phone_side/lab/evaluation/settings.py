@@ -23,6 +23,9 @@ class TrialSettings:
         0.0, "advisor latency in simulation time", unit="s", flag="--latency"
     )
     error_rate: float = setting(0.0, "chance an answer is flipped to a wrong one", metavar="P")
+    error_run_s: float = setting(
+        0.0, "misreadings come in runs this long on average; 0: each answer on its own", unit="s"
+    )
     key_prefix: str = DEFAULT_PREFIX  # the advisor's; each started advisor gets its own
     fixed_command: str | None = None  # advisor "fixed": this instruction for every frame
     driving: DriveSettings = field(default_factory=DriveSettings)
@@ -33,7 +36,8 @@ class TrialSettings:
         if self.advisor == "fixed":
             return f"{self.scenario} instructed {self.fixed_command}"
         return (
-            f"{self.scenario} advised, latency {self.latency_s:g} s, errors {self.error_rate:g}, "
+            f"{self.scenario} advised, latency {self.latency_s:g} s, errors {self.error_rate:g}"
+            f"{f' in {self.error_run_s:g} s runs' if self.error_run_s else ''}, "
             f"max age {self.driving.max_age_s:g} s, in flight {self.driving.inflight}"
         )
 

@@ -54,7 +54,11 @@ class Driver:
             self.link = FixedAdvice(vehicle, Command(settings.fixed_command))
         elif settings.advisor == "server":
             assert session is not None
-            self.gate = LatencyGate(settings.latency_s, error_rate=settings.error_rate)
+            self.gate = LatencyGate(
+                settings.latency_s,
+                error_rate=settings.error_rate,
+                error_run_s=settings.error_run_s,
+            )
             eval_link = EvalLink(
                 session, vehicle, self.gate, self.clock,
                 keys=Keys(settings.key_prefix), jpeg_quality=driving.jpeg_quality,

@@ -87,3 +87,40 @@ def test_nil_answers_are_never_flipped() -> None:
     gate.sent(1, 0)
     gate.arrived(_answer(1, 0, None))
     assert [a.command for a in gate.release(1)] == [None]
+
+
+def test_errors_in_runs_keep_the_rate_and_come_in_runs_of_about_that_length() -> None:
+    """20 % wrong in runs of about 1 s, answers every 0.1 s of capture time for 2,000 s:
+    each run is wrong the same way all along, and runs last about a second."""
+    gate = LatencyGate(0.0, error_rate=0.2, error_run_s=1.0, seed=3)
+    period_ns = 100 * MS
+    n = 20_000
+    for seq in range(n):
+        gate.sent(seq, seq * period_ns)
+        gate.arrived(_answer(seq, seq * period_ns, Command.MIDDLE))
+    wrong = [a.command for a in gate.release(10**15)]
+    share = sum(c is not Command.MIDDLE for c in wrong) / n
+    assert 0.16 < share < 0.24
+    lengths = []
+    length = 0
+    for previous, command in zip([Command.MIDDLE, *wrong], [*wrong, Command.MIDDLE], strict=True):
+        if command is not Command.MIDDLE:
+            length += 1
+            assert previous in (Command.MIDDLE, command)  # a run is wrong one way throughout
+        elif length:
+            lengths.append(length)
+            length = 0
+    mean_run_s = sum(lengths) / len(lengths) * period_ns / 1e9
+    assert 0.8 < mean_run_s < 1.3, mean_run_s
+    assert gate.flipped == sum(lengths)
+
+
+def test_a_new_episode_starts_the_run_chain_afresh() -> None:
+    gate = LatencyGate(0.0, error_rate=0.5, error_run_s=1000.0, seed=1)
+    seen = set()
+    for _ in range(40):  # runs far longer than an episode: each starts on its own odds
+        gate.clear()
+        gate.sent(1, 0)
+        gate.arrived(_answer(1, 0, Command.MIDDLE))
+        seen.add(gate.release(1)[0].command)
+    assert seen == {Command.LEFT, Command.MIDDLE, Command.RIGHT}
