@@ -10,11 +10,18 @@ import time
 
 from shared import Command, Instruction
 
+Z90 = 1.2815515655446004  # the standard normal's 90th percentile
+
 
 class LatencyGate:
     """Holds each advisor answer until simulation time reaches its frame's capture time plus
-    `latency_s`. When the simulation gets there before the real answer has arrived, `release`
+    its latency. When the simulation gets there before the real answer has arrived, `release`
     waits for it (wall clock, at most `wait_timeout_s`, after which the frame counts as lost).
+
+    The latency: `latency_s` for every frame; with `latency_p90_s`, drawn per frame from a
+    lognormal with median `latency_s` and that 90th percentile (VLM answer times have a long
+    tail); with `measured`, the advisor's real wall time from send to answer, counted as
+    simulation time (what this machine's model really costs).
 
     `error_rate` flips a delivered command to one of the other two at random, to model an
     unreliable VLM. Answers with no command (nil) are never flipped. With `error_run_s` the
@@ -28,6 +35,8 @@ class LatencyGate:
         self,
         latency_s: float,
         *,
+        latency_p90_s: float | None = None,
+        measured: bool = False,
         error_rate: float = 0.0,
         error_run_s: float = 0.0,
         seed: int = 0,
@@ -35,11 +44,15 @@ class LatencyGate:
     ) -> None:
         if latency_s < 0:
             raise ValueError("latency_s must be >= 0")
+        if latency_p90_s is not None and not latency_p90_s > latency_s > 0:
+            raise ValueError("a latency p90 needs 0 < latency < p90")
         if not 0.0 <= error_rate <= 1.0:
             raise ValueError("error_rate must be in 0..1")
         if error_run_s < 0:
             raise ValueError("error_run_s must be >= 0")
         self.latency_ns = round(latency_s * 1e9)
+        self._sigma = math.log(latency_p90_s / latency_s) / Z90 if latency_p90_s else 0.0
+        self.measured = measured
         self.error_rate = error_rate
         self.error_run_s = error_run_s
         self._chain_t_ns: int | None = None  # capture time the run chain last moved to
@@ -48,14 +61,27 @@ class LatencyGate:
         self._rng = random.Random(seed)
         self._changed = threading.Condition()
         self._awaited: dict[tuple[int, int], Instruction | None] = {}  # frame -> answer so far
+        # Per frame: its latency (drawn, or measured once answered), and its wall send time.
+        self._latency_ns: dict[tuple[int, int], int] = {}
+        self._sent_wall_ns: dict[tuple[int, int], int] = {}
+        self.latencies_s: list[float] = []  # of every answer delivered, for the report
         self.delivered = 0
         self.flipped = 0
         self.lost = 0
 
     def sent(self, seq: int, t_capture_ns: int) -> None:
-        """A frame went to the advisor; its answer is due at t_capture_ns + latency."""
+        """A frame went to the advisor; its answer is due at t_capture_ns + its latency."""
+        key = (seq, t_capture_ns)
         with self._changed:
-            self._awaited[(seq, t_capture_ns)] = None
+            self._awaited[key] = None
+            self._sent_wall_ns[key] = time.monotonic_ns()
+            if not self.measured:
+                self._latency_ns[key] = self._draw_ns()
+
+    def _draw_ns(self) -> int:
+        if not self._sigma:
+            return self.latency_ns
+        return round(self.latency_ns * math.exp(self._sigma * self._rng.gauss(0.0, 1.0)))
 
     def arrived(self, instruction: Instruction) -> None:
         """Hand-off from the receive path (any thread)."""
@@ -63,6 +89,8 @@ class LatencyGate:
         with self._changed:
             if key in self._awaited and self._awaited[key] is None:
                 self._awaited[key] = instruction
+                if self.measured:
+                    self._latency_ns[key] = time.monotonic_ns() - self._sent_wall_ns[key]
                 self._changed.notify_all()
 
     def release(self, now_ns: int) -> list[Instruction]:
@@ -70,21 +98,35 @@ class LatencyGate:
         due: list[Instruction] = []
         with self._changed:
             for key in sorted(self._awaited):
-                if key[1] + self.latency_ns > now_ns:
+                if key[1] + self._latency_so_far_ns(key) > now_ns:
                     continue
                 answer = self._await(key)
+                if answer is not None and key[1] + self._latency_ns[key] > now_ns:
+                    continue  # measured: its real time came out longer than now
                 del self._awaited[key]
+                latency_ns = self._latency_ns.pop(key, 0)
+                self._sent_wall_ns.pop(key, None)
                 if answer is None:
                     self.lost += 1
                 else:
+                    self.latencies_s.append(latency_ns / 1e9)
                     due.append(self._maybe_flip(answer))
         self.delivered += len(due)
         return due
+
+    def _latency_so_far_ns(self, key: tuple[int, int]) -> int:
+        """The frame's latency, or while a measured one is unanswered, the time it has taken."""
+        known = self._latency_ns.get(key)
+        if known is not None:
+            return known
+        return time.monotonic_ns() - self._sent_wall_ns[key]
 
     def clear(self) -> None:
         """Forget every awaited frame (a new episode); their answers will be ignored."""
         with self._changed:
             self._awaited.clear()
+            self._latency_ns.clear()
+            self._sent_wall_ns.clear()
         self._chain_t_ns, self._misreading = None, 0
 
     @property

@@ -10,6 +10,7 @@ from phone_side.car.settings import DriveSettings
 from shared import DEFAULT_PREFIX, declared, setting
 
 AdvisorKind = Literal["none", "server", "fixed"]
+LatencySource = Literal["model", "measured"]
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,14 @@ class TrialSettings:
     latency_s: float = setting(
         0.0, "advisor latency in simulation time", unit="s", flag="--latency"
     )
+    latency_p90_s: float | None = setting(
+        None, "each answer's latency drawn from a lognormal with median --latency and this "
+        "90th percentile", unit="s", flag="--latency-p90", none="constant",
+    )  # fmt: skip
+    latency_source: LatencySource = setting(
+        "model", "model: --latency (and --latency-p90) in simulation time; measured: the "
+        "advisor's real time from send to answer, counted as simulation time",
+    )  # fmt: skip
     error_rate: float = setting(0.0, "chance an answer is flipped to a wrong one", metavar="P")
     error_run_s: float = setting(
         0.0, "misreadings come in runs this long on average; 0: each answer on its own", unit="s"
@@ -30,13 +39,26 @@ class TrialSettings:
     fixed_command: str | None = None  # advisor "fixed": this instruction for every frame
     driving: DriveSettings = field(default_factory=DriveSettings)
 
+    def __post_init__(self) -> None:
+        if self.latency_s < 0:
+            raise ValueError("--latency must be >= 0 s")
+        if self.latency_p90_s is not None and not self.latency_p90_s > self.latency_s > 0:
+            raise ValueError("--latency-p90 needs a --latency above 0 and below it")
+        if not 0.0 <= self.error_rate <= 1.0:
+            raise ValueError("--error-rate must be in 0..1")
+        if self.error_run_s < 0:
+            raise ValueError("--error-run must be >= 0 s")
+
     def describe(self) -> str:
         if self.advisor == "none":
             return f"{self.scenario} policy alone"
         if self.advisor == "fixed":
             return f"{self.scenario} instructed {self.fixed_command}"
+        latency = "measured" if self.latency_source == "measured" else f"{self.latency_s:g} s"
+        if self.latency_p90_s is not None and self.latency_source == "model":
+            latency += f" (p90 {self.latency_p90_s:g} s)"
         return (
-            f"{self.scenario} advised, latency {self.latency_s:g} s, errors {self.error_rate:g}"
+            f"{self.scenario} advised, latency {latency}, errors {self.error_rate:g}"
             f"{f' in {self.error_run_s:g} s runs' if self.error_run_s else ''}, "
             f"max age {self.driving.max_age_s:g} s, in flight {self.driving.inflight}"
         )

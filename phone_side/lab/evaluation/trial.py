@@ -56,6 +56,8 @@ class Driver:
             assert session is not None
             self.gate = LatencyGate(
                 settings.latency_s,
+                latency_p90_s=settings.latency_p90_s,
+                measured=settings.latency_source == "measured",
                 error_rate=settings.error_rate,
                 error_run_s=settings.error_run_s,
             )

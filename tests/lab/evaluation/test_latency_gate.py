@@ -124,3 +124,28 @@ def test_a_new_episode_starts_the_run_chain_afresh() -> None:
         gate.arrived(_answer(1, 0, Command.MIDDLE))
         seen.add(gate.release(1)[0].command)
     assert seen == {Command.LEFT, Command.MIDDLE, Command.RIGHT}
+
+
+def test_a_lognormal_latency_has_the_median_and_p90_asked_for() -> None:
+    gate = LatencyGate(4.0, latency_p90_s=8.0, seed=2)
+    for seq in range(4000):
+        gate.sent(seq, 0)
+        gate.arrived(_answer(seq, 0))
+    released = gate.release(3 * 10**9)  # at 3 s: only the answers drawn shorter than that
+    assert all(latency <= 3.0 for latency in gate.latencies_s)
+    assert 0.25 < len(released) / 4000 < 0.40  # a lognormal(4 s, p90 8 s) is below 3 s ~32 %
+    gate.release(10**15)
+    latencies = sorted(gate.latencies_s)
+    assert abs(latencies[2000] - 4.0) < 0.25 and abs(latencies[3600] - 8.0) < 0.6
+
+
+def test_a_measured_latency_is_the_advisors_real_time() -> None:
+    gate = LatencyGate(0.0, measured=True, wait_timeout_s=5)
+    gate.sent(1, 0)
+    late = threading.Timer(0.3, gate.arrived, args=(_answer(1, 0, Command.RIGHT),))
+    late.start()
+    assert gate.release(100 * MS) == []  # waits for it, then finds it due at about 0.3 s
+    late.join()
+    (answer,) = gate.release(2000 * MS)
+    (latency_s,) = gate.latencies_s
+    assert answer.command is Command.RIGHT and 0.28 < latency_s < 1.0
