@@ -20,7 +20,6 @@ import asyncio
 import base64
 import contextlib
 import dataclasses
-import json
 import logging
 import os
 from typing import Any
@@ -150,7 +149,7 @@ class OpenAIBackend:
             self.constrain = "none"
         except openai.APIError as err:
             raise self._error(err) from None
-        if self.constrain == "json_schema" and not _json_object(text):
+        if self.constrain == "json_schema" and not _json_shaped(text):
             log.warning(
                 "the model server at %s answered text, not the JSON that --constrain "
                 "json_schema asks for: it ignores response_format; reading its answers "
@@ -192,11 +191,11 @@ class OpenAIBackend:
         await self._client.close()
 
 
-def _json_object(text: str) -> bool:
-    try:
-        return isinstance(json.loads(text), dict)
-    except ValueError:
-        return False
+def _json_shaped(text: str) -> bool:
+    """Whether an answer could be the constrained JSON: it opens an object (a reply cut short
+    by --max-tokens still does), or it is empty (no text says nothing about the server)."""
+    stripped = text.lstrip()
+    return not stripped or stripped.startswith("{")
 
 
 def _body(err: openai.APIStatusError) -> str:

@@ -230,6 +230,21 @@ def test_a_refused_constraint_is_dropped_once_with_the_servers_reason(
     assert vllm.base_url in warning
 
 
+@pytest.mark.parametrize(
+    ("text", "kept"),
+    [('{"reasoning": "The cone on the right', True), ("", True), ("Final answer: LEFT", False)],
+)
+def test_json_schema_is_dropped_only_for_an_answer_that_is_not_json(
+    vllm: FakeVLLM, text: str, kept: bool
+) -> None:
+    """A reply cut short by --max-tokens, or an empty one, says nothing about the server;
+    plain text shows it ignored response_format."""
+    vllm.reply = lambda body: (200, completion(text), 0)
+    backend = OpenAIBackend(options(vllm, constrain="json_schema"), timeout_s=5)
+    ask(backend)
+    assert backend.constrain == ("json_schema" if kept else "none")
+
+
 def test_an_error_that_is_not_the_constraints_keeps_it(vllm: FakeVLLM) -> None:
     vllm.reply = lambda body: (400, {"error": {"message": "image too large"}}, 0)
     backend = OpenAIBackend(options(vllm, constrain="json_schema"), timeout_s=5)
