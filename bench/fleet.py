@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import collections
 import contextlib
 import itertools
@@ -30,12 +29,12 @@ from typing import Any
 
 import numpy as np
 
-from advisor_server import Advice, AdviceRequest, AdvisorServer, ServerConfig
+from advisor_server import AdvisorServer, ServerConfig
 from advisor_server.fleet import owner_of
+from bench.advisor import SleepBackend
 from bench.report import add_json_flag, emit_json, print_table
 from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
 from shared import (
-    Command,
     Frame,
     Instruction,
     Keys,
@@ -51,29 +50,6 @@ from shared import (
 KEYS = Keys()
 FRAME_HZ = 10.0
 JPEG = encode_jpeg(np.full((32, 64, 3), 128, np.uint8), 80)
-
-
-class ModelBackend:
-    """Takes `model_s` per frame and answers LEFT."""
-
-    name = "bench"
-
-    def __init__(self, model_s: float) -> None:
-        self.model_s = model_s
-        self.model = f"sleep-{model_s:g}s"
-
-    async def start(self) -> None:
-        return None
-
-    async def advise(self, request: AdviceRequest) -> Advice:
-        await asyncio.sleep(self.model_s)
-        return Advice(Command.LEFT, "bench")
-
-    async def ready(self) -> bool:
-        return True
-
-    async def close(self) -> None:
-        return None
 
 
 class Cars:
@@ -146,7 +122,7 @@ def throughput(replicas: int, args: argparse.Namespace) -> dict[str, Any]:
                 backend="oracle", http=None, server_id=f"replica-{n}", max_concurrency=2,
                 session=SessionConfig(mode="client", connect=(endpoint,)),
             )  # fmt: skip
-            stack.enter_context(AdvisorServer(config, ModelBackend(args.model_s)))
+            stack.enter_context(AdvisorServer(config, SleepBackend(args.model_s)))
         cars = Cars(stack.enter_context(client(endpoint)), args.vehicles).start()
         stack.callback(cars.close)
         time.sleep(2.0)  # the replicas have seen each other's tokens

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 from phone_side.car.control_loop import ControlLoop
 from phone_side.car.settings import DriveSettings
@@ -12,20 +13,23 @@ from tests.car.helpers import VEHICLE, FakeLink, HangingPolicy, LiveCamera, Reco
 from tests.conftest import wait_until
 
 
-def test_a_hung_tick_halts_the_actuator_before_it_returns() -> None:
+def _loop(
+    settings: DriveSettings, actuator: RecordingActuator, policy: HangingPolicy, **wiring: Any
+) -> ControlLoop:
+    """A paced loop on the wall clock with an always-fresh camera."""
     clock = MonotonicClock()
+    return ControlLoop(
+        settings, vehicle=VEHICLE, camera=LiveCamera(clock), actuator=actuator, policy=policy,
+        clock=clock, **wiring,
+    )  # fmt: skip
+
+
+def test_a_hung_tick_halts_the_actuator_before_it_returns() -> None:
     actuator = RecordingActuator()
     policy = HangingPolicy(hang_at=10)
     link = FakeLink()
-    loop = ControlLoop(
-        DriveSettings(rate_hz=50.0, max_missed_deadlines=5),  # 5 periods: 0.1 s
-        vehicle=VEHICLE,
-        camera=LiveCamera(clock),
-        actuator=actuator,
-        policy=policy,
-        clock=clock,
-        link=link,
-    )
+    # 5 periods at 50 Hz: 0.1 s
+    loop = _loop(DriveSettings(rate_hz=50.0, max_missed_deadlines=5), actuator, policy, link=link)
     stop = threading.Event()
     runner = threading.Thread(target=loop.run, args=(stop,), kwargs={"max_ticks": 400})
     runner.start()
@@ -53,18 +57,9 @@ def test_a_hung_tick_halts_the_actuator_before_it_returns() -> None:
 
 def test_no_guard_where_late_ticks_harm_nothing() -> None:
     """A stepped platform (deadline stop off) runs without a hang guard."""
-    clock = MonotonicClock()
     actuator = RecordingActuator()
     policy = HangingPolicy(hang_at=3)
-    loop = ControlLoop(
-        DriveSettings(rate_hz=50.0),
-        vehicle=VEHICLE,
-        camera=LiveCamera(clock),
-        actuator=actuator,
-        policy=policy,
-        clock=clock,
-        stepped=True,
-    )
+    loop = _loop(DriveSettings(rate_hz=50.0), actuator, policy, stepped=True)
     threading.Timer(0.3, policy.release.set).start()
     loop.run(threading.Event(), max_ticks=5)
     assert actuator.halts == []
