@@ -8,7 +8,7 @@ takes, so results do not depend on the machine's speed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +16,8 @@ import numpy as np
 
 from phone_side.lab.sim import oracle
 from phone_side.lab.sim.bullet import p
-from phone_side.lab.sim.camera import LIGHTING, Camera
-from phone_side.lab.sim.car import CAR, bicycle_step
+from phone_side.lab.sim.camera import LIGHTING, Camera, Sensor, get_rig
+from phone_side.lab.sim.car import CAR, CarSpec, bicycle_step
 from phone_side.lab.sim.scenario import Scenario, load_scenario
 from phone_side.lab.sim.world import World
 from shared import Command
@@ -53,19 +53,23 @@ class HallwaySim:
     """The simulator. Call reset() before step(); close() (or use `with`) to free the client.
 
     seed: the first episode's seed; reset(None) uses the next one (seed, seed + 1, ...), so a
-    sequence of episodes is reproducible too. fov_deg is horizontal. lighting: override the
-    scenario's preset ("normal", "dim", "backlight").
+    sequence of episodes is reproducible too. camera: the rig ("sim": the policy's 320x160 input;
+    "iphone": the paper's phone frame, 640x480, which the car's `iphone` profile crops); width,
+    height and fov_deg (horizontal) override the `sim` rig's. lighting: override the scenario's
+    preset ("normal", "dim", "backlight", "coloured"). The scenario's `camera` section moves the
+    mount and adds sensor noise.
     """
 
     def __init__(
         self,
         scenario: Scenario | str | Path,
         seed: int = 0,
-        width: int = 320,
-        height: int = 160,
-        fov_deg: float = 90.0,
+        width: int | None = None,
+        height: int | None = None,
+        fov_deg: float | None = None,
         control_hz: float = 30.0,
         lighting: str | None = None,
+        camera: str = "sim",
     ) -> None:
         if not 1.0 <= control_hz <= 1000.0:
             raise ValueError(f"control_hz must be in [1, 1000], got {control_hz}")
@@ -75,7 +79,11 @@ class HallwaySim:
         self.lighting = lighting or self.scenario.lighting
         self.control_hz = control_hz
         self.dt_s = 1.0 / control_hz
-        self.car = CAR
+        rig = get_rig(camera)
+        if rig.window is not None and (width, height, fov_deg) != (None, None, None):
+            raise ValueError(f"the {rig.name} rig has its own frame size and field of view")
+        self.camera_rig = rig.name
+        self.car = _mounted(CAR, self.scenario)
         self.groups = oracle.obstacle_groups(self.scenario)
         self._next_seed = seed
         self.seed = seed
@@ -84,11 +92,23 @@ class HallwaySim:
             self._world = World(self.scenario, self._client, self.lighting, self.car)
             last = self.scenario.hallway.sections[-1]
             window = (self.scenario.hallway.length_m, last.center_y_m, 1.1)
-            self._camera = Camera(self._client, width, height, fov_deg, self.lighting, window)
+            mount = self.scenario.camera
+            self.width, self.height = width or rig.width, height or rig.height
+            self._camera = Camera(
+                self._client,
+                self.width,
+                self.height,
+                (fov_deg or rig.fov_deg) + mount.fov_offset_deg,
+                self.lighting,
+                window,
+                self.car,
+                rig.window,
+                rig.surround_scale,
+                Sensor(mount.noise, mount.jpeg_quality),
+            )
         except BaseException:
             p.disconnect(self._client)
             raise
-        self.width, self.height = width, height
         self._pose: tuple[float, float, float] | None = None
         self.t_s = 0.0
         self._steps = 0
@@ -109,6 +129,7 @@ class HallwaySim:
         self._pose = (start.x_m + dx, start.y_m + dy, math.radians(start.yaw_deg + dyaw))
         self.t_s, self._steps, self.outcome = 0.0, 0, None
         self._world.set_time(0.0)
+        self._camera.reseed(self.seed)
         hit = self._world.first_contact(self._pose)
         if hit is not None:
             raise ValueError(f"{self.scenario.source}: start pose (seed {self.seed}) touches {hit}")
@@ -184,3 +205,13 @@ class HallwaySim:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _mounted(car: CarSpec, scenario: Scenario) -> CarSpec:
+    """The car with this scene's camera mount (height, pitch) where the scene gives one."""
+    mount = scenario.camera
+    if mount.height_m is not None:
+        car = replace(car, camera_height_m=mount.height_m)
+    if mount.pitch_deg is not None:
+        car = replace(car, camera_pitch_rad=math.radians(mount.pitch_deg))
+    return car

@@ -17,12 +17,13 @@ from typing import Any, NoReturn
 from shared import CodriverError
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-LIGHTING_PRESETS = ("normal", "dim", "backlight")
+LIGHTING_PRESETS = ("normal", "dim", "backlight", "coloured")
+FLOOR_PATTERNS = ("tiles", "plain", "planks", "checker")
 MOTION_MODES = ("once", "loop", "pingpong")
 
 # Default size (metres) and colour (RGB 0..1) of each obstacle kind. Round kinds use radius_m,
 # box kinds length_m (along their yaw) and width_m.
-_KINDS: dict[str, dict[str, Any]] = {
+KINDS: dict[str, dict[str, Any]] = {
     "cone_large": {
         "shape": "round",
         "radius_m": 0.14,
@@ -51,8 +52,32 @@ _KINDS: dict[str, dict[str, Any]] = {
         "color": (0.85, 0.1, 0.1),
     },
     "pedestrian": {"shape": "round", "radius_m": 0.2, "height_m": 1.7, "color": (0.2, 0.55, 0.3)},
+    "cylinder": {"shape": "round", "radius_m": 0.15, "height_m": 0.5, "color": (0.5, 0.55, 0.6)},
+    "ball": {"shape": "round", "radius_m": 0.17, "height_m": 0.34, "color": (0.9, 0.8, 0.1)},
+    "stool": {"shape": "round", "radius_m": 0.18, "height_m": 0.45, "color": (0.35, 0.22, 0.12)},
+    "chair": {
+        "shape": "box",
+        "length_m": 0.42,
+        "width_m": 0.42,
+        "height_m": 0.85,
+        "color": (0.25, 0.3, 0.45),
+    },
+    "box_stack": {
+        "shape": "box",
+        "length_m": 0.4,
+        "width_m": 0.4,
+        "height_m": 0.7,
+        "color": (0.6, 0.42, 0.25),
+    },
+    "wall_segment": {
+        "shape": "box",
+        "length_m": 0.15,
+        "width_m": 0.8,
+        "height_m": 0.3,
+        "color": (0.75, 0.72, 0.68),
+    },
 }
-OBSTACLE_KINDS = tuple(_KINDS)
+OBSTACLEKINDS = tuple(KINDS)
 
 
 class ScenarioError(CodriverError, ValueError):
@@ -86,12 +111,19 @@ class Door:
     color: tuple[float, float, float] = (0.55, 0.35, 0.2)
 
 
+WALL_RGB = (0.86, 0.85, 0.8)
+FLOOR_RGB = (0.69, 0.65, 0.58)
+
+
 @dataclass(frozen=True)
 class Hallway:
     length_m: float
     sections: tuple[Section, ...]
     wall_height_m: float = 2.0
     doors: tuple[Door, ...] = ()
+    wall_color: tuple[float, float, float] = WALL_RGB
+    floor_color: tuple[float, float, float] = FLOOR_RGB
+    floor_pattern: str = "tiles"
 
     def section_at(self, x_m: float) -> Section:
         current = self.sections[0]
@@ -136,6 +168,22 @@ class StartPose:
 
 
 @dataclass(frozen=True)
+class CameraMount:
+    """How this scene's camera differs from the rig's: its mount and its sensor.
+
+    height_m / pitch_deg: None keeps the car's own; fov_offset_deg is added to the rig's
+    horizontal field of view; noise is the Gaussian sensor noise (sigma, 0..255 units);
+    jpeg_quality re-encodes each frame (0: not at all).
+    """
+
+    height_m: float | None = None
+    pitch_deg: float | None = None
+    fov_offset_deg: float = 0.0
+    noise: float = 0.0
+    jpeg_quality: int = 0
+
+
+@dataclass(frozen=True)
 class Motion:
     """Scripted motion: from the obstacle's own position through `waypoints` at speed_mps.
 
@@ -166,7 +214,7 @@ class Obstacle:
 
     @property
     def shape(self) -> str:
-        return str(_KINDS[self.kind]["shape"])
+        return str(KINDS[self.kind]["shape"])
 
 
 @dataclass(frozen=True)
@@ -180,6 +228,7 @@ class Scenario:
     lighting: str
     obstacles: tuple[Obstacle, ...]
     source: str  # the file it came from
+    camera: CameraMount = CameraMount()
 
 
 def builtin_scenarios() -> list[str]:
@@ -233,16 +282,35 @@ def parse_scenario(data: Any, *, source: str, default_name: str) -> Scenario:
         r.fail("description", "must be a string")
     default_timeout_s = 10.0 + 4.0 * (goal_x_m - start.x_m)
     timeout_s = r.num(top.get("timeout_s", default_timeout_s), "timeout_s", lo=0.1, hi=3600.0)
+    camera = _camera(r, top.get("camera", {}))
     return Scenario(
-        name, description, hallway, start, goal_x_m, timeout_s, lighting, obstacles, source
+        name, description, hallway, start, goal_x_m, timeout_s, lighting, obstacles, source, camera
     )
 
 
-_TOP_OPTIONAL = ("name", "description", "start", "timeout_s", "lighting", "obstacles")
+_TOP_OPTIONAL = ("name", "description", "start", "timeout_s", "lighting", "obstacles", "camera")
+
+
+def _camera(r: _Reader, data: Any) -> CameraMount:
+    c = r.obj(
+        data, "camera", (), ("height_m", "pitch_deg", "fov_offset_deg", "noise", "jpeg_quality")
+    )
+    height_m = r.num(c["height_m"], "camera.height_m", lo=0.05, hi=1.5) if "height_m" in c else None
+    pitch_deg = r.num(c["pitch_deg"], "camera.pitch_deg", -45.0, 20.0) if "pitch_deg" in c else None
+    quality = r.num(c.get("jpeg_quality", 0), "camera.jpeg_quality", lo=0, hi=100)
+    if quality != int(quality) or 0 < quality < 5:
+        r.fail("camera.jpeg_quality", f"must be 0 (off) or an integer in [5, 100], got {quality:g}")
+    return CameraMount(
+        height_m,
+        pitch_deg,
+        r.num(c.get("fov_offset_deg", 0.0), "camera.fov_offset_deg", lo=-30.0, hi=30.0),
+        r.num(c.get("noise", 0.0), "camera.noise", lo=0.0, hi=60.0),
+        int(quality),
+    )
 
 
 def _hallway(r: _Reader, data: Any) -> Hallway:
-    h = r.obj(data, "hallway", ("length_m", "sections"), ("wall_height_m", "doors"))
+    h = r.obj(data, "hallway", ("length_m", "sections"), _HALLWAY_OPTIONAL)
     length_m = r.num(h["length_m"], "hallway.length_m", lo=1.0, hi=200.0)
     sections: list[Section] = []
     for i, item in enumerate(r.arr(h["sections"], "hallway.sections", min_len=1)):
@@ -271,7 +339,23 @@ def _hallway(r: _Reader, data: Any) -> Hallway:
                 r.color(d.get("color", Door.color), f"{f}.color"),
             )
         )
-    return Hallway(length_m, tuple(sections), wall_height_m, tuple(doors))
+    pattern = h.get("floor_pattern", "tiles")
+    if pattern not in FLOOR_PATTERNS:
+        r.fail(
+            "hallway.floor_pattern", f"must be one of {', '.join(FLOOR_PATTERNS)}, got {pattern!r}"
+        )
+    return Hallway(
+        length_m,
+        tuple(sections),
+        wall_height_m,
+        tuple(doors),
+        r.color(h.get("wall_color", WALL_RGB), "hallway.wall_color"),
+        r.color(h.get("floor_color", FLOOR_RGB), "hallway.floor_color"),
+        pattern,
+    )
+
+
+_HALLWAY_OPTIONAL = ("wall_height_m", "doors", "wall_color", "floor_color", "floor_pattern")
 
 
 def _start(r: _Reader, data: Any, hallway: Hallway) -> StartPose:
@@ -292,9 +376,9 @@ def _start(r: _Reader, data: Any, hallway: Hallway) -> StartPose:
 def _obstacle(r: _Reader, data: Any, f: str, index: int, hallway: Hallway) -> Obstacle:
     o = r.obj(data, f, ("type", "x_m", "y_m"), _OBSTACLE_OPTIONAL)
     kind = o["type"]
-    if kind not in _KINDS:
-        r.fail(f"{f}.type", f"unknown type {kind!r} (expected one of {', '.join(OBSTACLE_KINDS)})")
-    d = _KINDS[kind]
+    if kind not in KINDS:
+        r.fail(f"{f}.type", f"unknown type {kind!r} (expected one of {', '.join(OBSTACLEKINDS)})")
+    d = KINDS[kind]
     x_m = r.num(o["x_m"], f"{f}.x_m", lo=0.0, hi=hallway.length_m)
     section = hallway.section_at(x_m)
     y_m = r.num(o["y_m"], f"{f}.y_m", lo=section.right_y_m, hi=section.left_y_m)
@@ -307,6 +391,10 @@ def _obstacle(r: _Reader, data: Any, f: str, index: int, hallway: Hallway) -> Ob
                 r.fail(f"{f}.{key}", f"not used by round type {kind!r} (use radius_m)")
         radius_m = r.num(o.get("radius_m", d["radius_m"]), f"{f}.radius_m", lo=0.02, hi=2.0)
         length_m = width_m = 2 * radius_m
+        if kind == "ball":
+            if "height_m" in o:
+                r.fail(f"{f}.height_m", "a ball is as high as it is wide (use radius_m)")
+            height_m = length_m
     else:
         if "radius_m" in o:
             r.fail(f"{f}.radius_m", f"not used by box type {kind!r} (use length_m, width_m)")

@@ -25,7 +25,6 @@ _PIECE_M = 2.0
 _WALL_THICK_M = 0.2
 _BACK_WALL_X_M = -0.6
 _BLACK = (0.08, 0.08, 0.08)
-_WALL_RGB = (0.86, 0.85, 0.8)  # plain: a wall texture costs ~1.5 ms a frame in TinyRenderer
 _BASEBOARD_RGB = (0.3, 0.28, 0.27)
 
 
@@ -54,7 +53,9 @@ class World:
     def __init__(self, scenario: Scenario, client: int, lighting: str, car: CarSpec = CAR) -> None:
         self.client = client
         self.car = car
-        self.floor_texture = load_floor_texture(client)
+        hallway = scenario.hallway
+        self.floor_texture = load_floor_texture(client, hallway.floor_color, hallway.floor_pattern)
+        self._wall_rgb = hallway.wall_color  # plain: a wall texture costs ~1.5 ms a frame
         # A body without a visual shape is drawn with its collision shape; colliders get this
         # speck buried under the floor instead, so the camera sees only the visual parts.
         self._no_visual = p.createVisualShape(
@@ -115,26 +116,18 @@ class World:
         if o.kind.startswith("cone"):
             collider = self._collider_mesh(_frustum(o.radius_m, 0.02, 0.0, o.height_m)[0])
             thing = _Thing(o.name, collider, box_m, o)
-            self._cone_parts(thing, o)
         elif o.shape == "round":
             shape = p.createCollisionShape(
                 p.GEOM_CYLINDER, radius=o.radius_m, height=o.height_m, physicsClientId=self.client
             )
             thing = _Thing(o.name, self._collider(shape), box_m, o, collider_z_m=o.height_m / 2)
-            if o.kind == "pedestrian":
-                self._pedestrian_parts(thing, o)
-            else:
-                self._bin_parts(thing, o)
         else:
             half = (o.length_m / 2, o.width_m / 2, o.height_m / 2)
             shape = p.createCollisionShape(
                 p.GEOM_BOX, halfExtents=half, physicsClientId=self.client
             )
             thing = _Thing(o.name, self._collider(shape), box_m, o, collider_z_m=o.height_m / 2)
-            if o.kind == "toy_car":
-                self._toy_car_parts(thing, o)
-            else:
-                self._box_parts(thing, o)
+        _PART_BUILDERS[o.kind](self, thing, o)
         self._place(thing, *pose_at(o, 0.0))
         return thing
 
@@ -185,6 +178,49 @@ class World:
         head = (p.GEOM_SPHERE, {"radius": 0.11 * k})
         self._part(thing, head, (0.9, 0.74, 0.6), (0.0, 0.0, 1.57 * k))
 
+    def _cylinder_parts(self, thing: _Thing, o: Obstacle) -> None:
+        body = (p.GEOM_CYLINDER, {"radius": o.radius_m, "length": o.height_m})
+        self._part(thing, body, o.color, (0.0, 0.0, o.height_m / 2))
+
+    def _ball_parts(self, thing: _Thing, o: Obstacle) -> None:
+        self._part(thing, (p.GEOM_SPHERE, {"radius": o.radius_m}), o.color, (0.0, 0.0, o.radius_m))
+
+    def _block_parts(self, thing: _Thing, o: Obstacle) -> None:
+        half = (o.length_m / 2, o.width_m / 2, o.height_m / 2)
+        self._part(thing, (p.GEOM_BOX, {"halfExtents": half}), o.color, (0.0, 0.0, o.height_m / 2))
+
+    def _stool_parts(self, thing: _Thing, o: Obstacle) -> None:
+        r, h = o.radius_m, o.height_m
+        seat = (p.GEOM_CYLINDER, {"radius": r, "length": 0.04})
+        self._part(thing, seat, o.color, (0.0, 0.0, h - 0.02))
+        leg = (p.GEOM_BOX, {"halfExtents": (0.015, 0.015, (h - 0.04) / 2)})
+        for k in range(4):
+            a = math.pi / 4 + k * math.pi / 2
+            offset = (0.7 * r * math.cos(a), 0.7 * r * math.sin(a), (h - 0.04) / 2)
+            self._part(thing, leg, tuple(c * 0.7 for c in o.color), offset)
+
+    def _chair_parts(self, thing: _Thing, o: Obstacle) -> None:
+        L, W, H = o.length_m, o.width_m, o.height_m
+        seat_z = 0.53 * H
+        seat = (p.GEOM_BOX, {"halfExtents": (L / 2, W / 2, 0.02)})
+        self._part(thing, seat, o.color, (0.0, 0.0, seat_z))
+        leg = (p.GEOM_BOX, {"halfExtents": (0.015, 0.015, seat_z / 2)})
+        for dx in (-L / 2 + 0.02, L / 2 - 0.02):
+            for dy in (-W / 2 + 0.02, W / 2 - 0.02):
+                self._part(thing, leg, _BLACK, (dx, dy, seat_z / 2))
+        back = (p.GEOM_BOX, {"halfExtents": (0.02, W / 2, (H - seat_z) / 2)})
+        self._part(thing, back, o.color, (L / 2 - 0.02, 0.0, (H + seat_z) / 2))
+
+    def _box_stack_parts(self, thing: _Thing, o: Obstacle) -> None:
+        n = max(2, round(o.height_m / 0.3))
+        h = o.height_m / n
+        for k in range(n):
+            shrink = 1.0 - 0.08 * k
+            half = (o.length_m / 2 * shrink, o.width_m / 2 * shrink, h / 2 - 0.002)
+            shade = tuple(c * (1.0 - 0.12 * (k % 2)) for c in o.color)
+            box = (p.GEOM_BOX, {"halfExtents": half})
+            self._part(thing, box, shade, (0.01 * (k % 2), 0.0, h * (k + 0.5)))
+
     def _part(
         self,
         thing: _Thing,
@@ -221,7 +257,7 @@ class World:
                 for y_m, facing in ((left, -1.0), (r, 1.0)):
                     normal = (0.0, facing, 0.0)
                     wall = _wall_quad(a, b, y_m, 0.0, hallway.wall_height_m, facing)
-                    self._quad(wall, normal, color=_WALL_RGB)
+                    self._quad(wall, normal, color=self._wall_rgb)
                     board = _wall_quad(a, b, y_m + 0.003 * facing, 0.0, 0.09, facing)
                     self._quad(board, normal, color=_BASEBOARD_RGB)
             self._wall_box("wall_left", x0, x1, section.left_y_m, section.left_y_m + _WALL_THICK_M)
@@ -245,7 +281,7 @@ class World:
                 (x_m, left_m, height_m),
                 (x_m, right_m, height_m),
             ]
-            self._quad(end, (-1.0, 0.0, 0.0), color=_WALL_RGB, double_sided=True)
+            self._quad(end, (-1.0, 0.0, 0.0), color=self._wall_rgb, double_sided=True)
         last = hallway.sections[-1]
         self._window(length_m - 0.01, last.center_y_m, lighting == "backlight")
         for door in hallway.doors:
@@ -261,7 +297,7 @@ class World:
         lo, hi = min(y_from, y_to), max(y_from, y_to)
         h = hallway.wall_height_m
         step = [(x_m, lo, 0.0), (x_m, hi, 0.0), (x_m, hi, h), (x_m, lo, h)]
-        self._quad(step, (1.0, 0.0, 0.0), color=_WALL_RGB, double_sided=True)
+        self._quad(step, (1.0, 0.0, 0.0), color=self._wall_rgb, double_sided=True)
         self._wall_box(name, x_m - _WALL_THICK_M / 2, x_m + _WALL_THICK_M / 2, lo, hi)
 
     def _wall_box(self, name: str, x0: float, x1: float, y0: float, y1: float) -> None:
@@ -347,6 +383,22 @@ class World:
             p.changeVisualShape(
                 body, -1, textureUniqueId=self.floor_texture, physicsClientId=self.client
             )
+
+
+_PART_BUILDERS = {
+    "bin": World._bin_parts,
+    "box": World._box_parts,
+    "cone_large": World._cone_parts,
+    "cone_small": World._cone_parts,
+    "pedestrian": World._pedestrian_parts,
+    "toy_car": World._toy_car_parts,
+    "cylinder": World._cylinder_parts,
+    "ball": World._ball_parts,
+    "stool": World._stool_parts,
+    "chair": World._chair_parts,
+    "box_stack": World._box_stack_parts,
+    "wall_segment": World._block_parts,
+}
 
 
 def _floor_uv(corners: list[Vec3]) -> list[tuple[float, float]]:
