@@ -10,9 +10,9 @@ from collections.abc import Sequence
 
 from phone_side.lab.sim import oracle
 from phone_side.lab.sim.car import steering_for_curvature
-from phone_side.lab.sim.hallway_sim import HallwaySim
+from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
 from phone_side.lab.sim.oracle import Group
-from phone_side.lab.sim.scenario import Hallway
+from phone_side.lab.sim.scenario import Hallway, Scenario
 from shared import Command
 
 PASS_CLEARANCE_M = 0.42  # from the obstacle edge to the car's centre line, when the gap allows
@@ -115,3 +115,19 @@ def _target_y(g: Group, side: Command, hallway: Hallway) -> float:
     if side is Command.LEFT:
         return min(gap.y_lo_m + PASS_CLEARANCE_M, mid_m)
     return max(gap.y_hi_m - PASS_CLEARANCE_M, mid_m)
+
+
+def expert_run(
+    scenario: Scenario, seed: int
+) -> tuple[list[tuple[float, float, Command]], Outcome | None]:
+    """The oracle-following expert's path [(x_m, y_m, command)]; rendered tiny, poses matter."""
+    with HallwaySim(scenario, seed=seed, width=32, height=16) as sim:
+        sim.reset()
+        expert = Expert(sim, plan="oracle")
+        path = [(*sim.pose[:2], sim.oracle_command())]
+        while True:
+            steering, throttle, label = expert.act()
+            result = sim.step(steering, throttle)
+            path.append((*sim.pose[:2], label))
+            if result.done:
+                return path, result.outcome

@@ -21,7 +21,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon, Rectangle
 
 from phone_side.lab.sim.car import CAR
-from phone_side.lab.sim.expert import Expert
+from phone_side.lab.sim.expert import expert_run
 from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
 from phone_side.lab.sim.oracle import Group
 from phone_side.lab.sim.scenario import Scenario
@@ -30,27 +30,15 @@ from shared import Command
 _SIDE_COLORS = {Command.LEFT: "tab:blue", Command.MIDDLE: "tab:gray", Command.RIGHT: "tab:red"}
 
 
-def expert_run(
-    scenario: Scenario, seed: int
-) -> tuple[list[tuple[float, float, Command]], Outcome | None]:
-    """The oracle-following expert's path [(x_m, y_m, command)]; rendered tiny, poses matter."""
-    with HallwaySim(scenario, seed=seed, width=32, height=16) as sim:
-        sim.reset()
-        expert = Expert(sim, plan="oracle")
-        path = [(*sim.pose[:2], sim.oracle_command())]
-        while True:
-            steering, throttle, label = expert.act()
-            result = sim.step(steering, throttle)
-            path.append((*sim.pose[:2], label))
-            if result.done:
-                return path, result.outcome
-
-
 def snapshot(
-    scenario: Scenario | str, out: Path, seed: int = 0, lighting: str | None = None
+    scenario: Scenario | str,
+    out: Path,
+    seed: int = 0,
+    lighting: str | None = None,
+    camera: str = "sim",
 ) -> Outcome | None:
     """Write the PNG; returns the expert's outcome (drawn in the title)."""
-    with HallwaySim(scenario, seed=seed, lighting=lighting) as sim:
+    with HallwaySim(scenario, seed=seed, lighting=lighting, camera=camera) as sim:
         image = sim.reset()
         scenario, pose, groups, lighting = sim.scenario, sim.pose, sim.groups, sim.lighting
     path, outcome = expert_run(scenario, seed)

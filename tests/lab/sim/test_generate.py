@@ -1,0 +1,87 @@
+"""The scene generator: seeded, split-disjoint, appearance held out, every scene passable."""
+
+from __future__ import annotations
+
+import colorsys
+import json
+from pathlib import Path
+
+import pytest
+
+from phone_side.cli import main
+from phone_side.lab.sim import generate as gen
+from phone_side.lab.sim.oracle import obstacle_groups
+from phone_side.lab.sim.scenario import load_scenario, parse_scenario
+
+
+def _hue(color: list[float]) -> float | None:
+    h, s, _ = colorsys.rgb_to_hsv(*color)
+    return None if s == 0 else h
+
+
+def test_same_family_split_and_seed_give_the_same_scene() -> None:
+    assert gen.generate("two", "test", 3) == gen.generate("two", "test", 3)
+    assert gen.generate("two", "test", 3) != gen.generate("two", "test", 4)
+    # the splits draw from their own streams: the same seed is another scene
+    assert (
+        gen.generate("two", "train", 3)["obstacles"] != gen.generate("two", "test", 3)["obstacles"]
+    )
+
+
+@pytest.mark.parametrize("split", ["train", "test"])
+def test_test_split_holds_colours_and_kinds_train_never_has(split: str) -> None:
+    held_out = split != "train"
+    kinds, hues = set(), []
+    for family in ("single", "one", "three"):
+        for seed in range(3):
+            for o in gen.generate(family, split, seed, check=False)["obstacles"]:
+                kinds.add(o["type"])
+                hues.append(_hue(o["color"]))
+    allowed = gen._TEST_KINDS if held_out else gen._TRAIN_KINDS
+    assert kinds <= set(allowed) and len(kinds) >= 3
+    for hue in hues:
+        if hue is None:  # greys: train only
+            assert not held_out
+            continue
+        inside = any(lo <= hue < hi for lo, hi in gen._HELD_OUT_HUES)
+        assert inside == held_out, hue
+    if not held_out:  # kinds only the test split has never reach training
+        assert not kinds & (set(gen._TEST_KINDS) - set(gen._TRAIN_KINDS))
+
+
+@pytest.mark.parametrize("family", sorted(gen.FAMILIES))
+def test_every_family_gives_a_valid_clear_decision(family: str) -> None:
+    doc = gen.generate(family, "val", 0)  # checked: the oracle's expert reaches the goal
+    scenario = parse_scenario(doc, source="gen", default_name="gen")
+    blocking = [g for g in obstacle_groups(scenario) if g.blocking]
+    lo, hi = gen.FAMILIES[family].groups
+    assert lo <= len(blocking) <= hi
+    for g in blocking:
+        left, right = (g.left.width_m if g.left else 0.0), (g.right.width_m if g.right else 0.0)
+        if family == "single":
+            assert min(left, right) >= gen.MIN_GAP_M
+        else:
+            assert abs(left - right) >= gen.MARGIN_M
+    widths = [s.width_m for s in scenario.hallway.sections]
+    assert all(1.6 <= w <= 4.0 for w in widths)
+
+
+def test_mirror_swaps_the_decisions() -> None:
+    two = parse_scenario(gen.generate("two", "test", 1), source="a", default_name="a")
+    mirrored = parse_scenario(gen.generate("mirror", "test", 1), source="b", default_name="b")
+    sides = [g.side for g in obstacle_groups(two) if g.blocking]
+    mirrored_sides = [g.side for g in obstacle_groups(mirrored) if g.blocking]
+    assert mirrored_sides == [s.mirrored() for s in sides]
+
+
+def test_cli_writes_scenario_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["sim", "generate", "--family", "one", "--split", "test", "--seeds", "2-3"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    paths = sorted(tmp_path.glob("*.json"))
+    assert [p.name for p in paths] == ["test-one-002.json", "test-one-003.json"]
+    assert load_scenario(paths[0]).name == "test-one-002"
+    assert json.loads(paths[1].read_text()) == gen.generate("one", "test", 3)
+    assert main(["sim", "generate", "--family", "list"]) == 0
+    assert "backlight" in capsys.readouterr().out
+    assert main(["sim", "generate", "--family", "nope", "--out", str(tmp_path)]) == 2
+    assert "unknown family 'nope'" in capsys.readouterr().out
