@@ -1,5 +1,5 @@
 """`codriver-car`: the car's commands (`drive`, `record`) and the lab's (`demo`, `eval`, `sim`,
-`collect`, `train`, `export`, `import-openbot`) behind one command line.
+`collect`, `train`, `recipe`, `export`, `import-openbot`) behind one command line.
 
 This module is the one place that joins the two: it hands the lab's simulator to `drive` and
 `record` as a platform kind, so the car runtime itself never imports the lab. Each subcommand
@@ -21,7 +21,7 @@ from phone_side.lab.evaluation import demo, eval_cli
 from phone_side.lab.sim import cli as sim_cli
 from phone_side.lab.sim import collect
 from phone_side.lab.sim.platform import SIM
-from phone_side.lab.training import export_cli, train_cli
+from phone_side.lab.training import export_cli, recipe, train_cli
 from shared import CodriverError, missing_extra, missing_for
 
 
@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     drive_cli.register(subparsers, platforms=[SIM], default="sim")
     record_cli.register(subparsers, platforms=[SIM], default="sim")
     car_commands = set(subparsers.choices)
-    for lab_command in (demo, eval_cli, sim_cli, collect, train_cli, export_cli, openbot_import):
+    lab = (demo, eval_cli, sim_cli, collect, train_cli, recipe, export_cli, openbot_import)
+    for lab_command in lab:
         lab_command.register(subparsers)
     for name, command in subparsers.choices.items():
         command.set_defaults(extra=None if name in car_commands else "lab")

@@ -21,6 +21,7 @@ from torch import nn
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+INPUT_NORMS = ("fixed", "per_image")
 
 
 @dataclass(frozen=True)
@@ -36,8 +37,14 @@ class ViTConfig:
     pixel_mean: tuple[float, float, float] = IMAGENET_MEAN
     pixel_std: tuple[float, float, float] = IMAGENET_STD
     dropout: float = 0.0
+    # "fixed": normalise by pixel_mean / pixel_std; "per_image": by each image's own channel
+    # means and deviations (grey-world white balance and exposure: dim or tinted light looks
+    # like normal light to the network)
+    input_norm: str = "fixed"
 
     def __post_init__(self) -> None:
+        if self.input_norm not in INPUT_NORMS:
+            raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
         if self.dim % self.heads:
             raise ValueError(f"dim {self.dim} must be divisible by heads {self.heads}")
         h, w = self.image_hw
@@ -184,7 +191,11 @@ class ViT(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         B, _, H, W = x.shape
-        x = (x - self.pixel_mean) / self.pixel_std
+        if self.cfg.input_norm == "per_image":
+            mean = x.mean(dim=(2, 3), keepdim=True)
+            x = (x - mean) / (x.std(dim=(2, 3), keepdim=True) + 0.02)
+        else:
+            x = (x - self.pixel_mean) / self.pixel_std
         tokens = self.patch_embed(x)  # (B, N, D), N = (H/p) * (W/p)
         grid_hw = (H // self.cfg.patch, W // self.cfg.patch)
         pos: torch.Tensor = self.pos_embed

@@ -81,9 +81,11 @@ class CollectSummary:
     seconds: float = 0.0
 
 
-def plan_routes(scenarios: Sequence[str], routes: int, seed: int) -> list[RoutePlan]:
+def plan_routes(
+    scenarios: Sequence[str], routes: int, seed: int, prefix: str = ""
+) -> list[RoutePlan]:
     """Route i takes the i-th (scenario, side) pair, cycling: S010 gives LEFT and RIGHT routes,
-    a scenario without blocking obstacles gives MIDDLE routes."""
+    a scenario without blocking obstacles gives MIDDLE routes. prefix starts every route id."""
     from phone_side.lab.sim.oracle import obstacle_groups
     from phone_side.lab.sim.scenario import load_scenario
 
@@ -96,7 +98,7 @@ def plan_routes(scenarios: Sequence[str], routes: int, seed: int) -> list[RouteP
     plans = []
     for i in range(routes):
         given, name, side = pairs[i % len(pairs)]
-        route_id = f"{i:04d}_{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}_{side.value.lower()}"
+        route_id = f"{prefix}{i:04d}_{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}_{side.value.lower()}"
         plans.append(RoutePlan(i, route_id, given, side, seed + i))
     return plans
 
@@ -108,46 +110,116 @@ def collect(
     seed: int = 0,
     control_hz: float = 30.0,
     noise: SteeringNoise = SteeringNoise(),
-    width: int = 320,
-    height: int = 160,
+    camera: str = "sim",
+    workers: int = 1,
     progress: bool = True,
+    width: int | None = None,
+    height: int | None = None,
+    policy: str | None = None,
+    prefix: str = "",
 ) -> CollectSummary:
-    """Write `routes` routes into `out`, keeping complete ones already there."""
-    from tqdm import tqdm
+    """Write `routes` routes into `out`, keeping complete ones already there.
 
-    from phone_side.car.dataset import DatasetError, load_route
-    from phone_side.lab.sim.hallway_sim import HallwaySim
-
+    camera: the simulator's rig ("sim", or "iphone" for the phone's full frame; the routes name
+    the car-side camera profile of the same name). workers > 1 drives the routes in that many
+    spawned processes. width / height: another size for the `sim` rig (tests draw tiny frames).
+    policy: a model file that drives instead of the noisy expert, told each route's side as its
+    instruction; the expert still labels every frame (DAgger: the policy's own mistakes become
+    data), and a route that fails is kept up to its end. prefix: starts every route id.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    summary = CollectSummary()
     t0 = time.monotonic()
-    sims: dict[str, HallwaySim] = {}
-    try:
-        for plan in tqdm(plan_routes(scenarios, routes, seed), desc="routes", disable=not progress):
-            route_dir = out / plan.route_id
-            if route_dir.exists():
-                try:
-                    if load_route(route_dir) is not None:
-                        summary.skipped += 1
-                        continue
-                except DatasetError as e:
-                    log.warning("redoing %s: %s", plan.route_id, e)
-                shutil.rmtree(route_dir)
-            if plan.scenario not in sims:
-                sims[plan.scenario] = HallwaySim(
-                    plan.scenario, width=width, height=height, control_hz=control_hz
-                )
-            frames = _record_with_retries(sims[plan.scenario], plan, out, noise)
-            if frames is None:
-                summary.failed.append(plan.route_id)
-            else:
-                summary.written += 1
-                summary.frames += frames
-    finally:
-        for sim in sims.values():
-            sim.close()
+    plans = plan_routes(scenarios, routes, seed, prefix)
+    job = _Job(out, control_hz, noise, camera, progress and workers == 1, width, height, policy)
+    if workers <= 1:
+        summary = job(plans)
+    else:
+        import multiprocessing
+
+        parts = [plans[i::workers] for i in range(workers)]
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            summary = CollectSummary()
+            for part in pool.imap_unordered(job, parts):
+                summary.written += part.written
+                summary.skipped += part.skipped
+                summary.failed += part.failed
+                summary.frames += part.frames
     summary.seconds = time.monotonic() - t0
     return summary
+
+
+@dataclass(frozen=True)
+class _Job:
+    """Drives a list of route plans in one process (picklable, for spawned workers)."""
+
+    out: Path
+    control_hz: float
+    noise: SteeringNoise
+    camera: str
+    progress: bool
+    width: int | None
+    height: int | None
+    policy: str | None
+
+    def __call__(self, plans: list[RoutePlan]) -> CollectSummary:
+        from tqdm import tqdm
+
+        from phone_side.car.dataset import DatasetError, load_route
+        from phone_side.lab.sim.hallway_sim import HallwaySim
+
+        summary = CollectSummary()
+        sims: dict[str, HallwaySim] = {}
+        driver = None if self.policy is None else _PolicyDriver(self.policy)
+        try:
+            for plan in tqdm(plans, desc="routes", disable=not self.progress):
+                route_dir = self.out / plan.route_id
+                if route_dir.exists():
+                    try:
+                        if load_route(route_dir) is not None:
+                            summary.skipped += 1
+                            continue
+                    except DatasetError as e:
+                        log.warning("redoing %s: %s", plan.route_id, e)
+                    shutil.rmtree(route_dir)
+                if plan.scenario not in sims:
+                    for sim in sims.values():  # one open world at a time: scenes are many
+                        sim.close()
+                    sims = {
+                        plan.scenario: HallwaySim(
+                            plan.scenario,
+                            width=self.width,
+                            height=self.height,
+                            control_hz=self.control_hz,
+                            camera=self.camera,
+                        )
+                    }
+                sim = sims[plan.scenario]
+                if driver is None:
+                    frames = _record_with_retries(sim, plan, self.out, self.noise)
+                else:
+                    frames = record_route(sim, plan, plan.seed, self.out, self.noise, driver)
+                if frames is None:
+                    summary.failed.append(plan.route_id)
+                else:
+                    summary.written += 1
+                    summary.frames += frames
+        finally:
+            for sim in sims.values():
+                sim.close()
+        return summary
+
+
+class _PolicyDriver:
+    """A policy file driving with the route's side as its instruction (loaded once per process)."""
+
+    def __init__(self, path: str) -> None:
+        from phone_side.car.policy.load import load_policy
+
+        self.policy = load_policy(path, threads=1)
+
+    def __call__(self, image_rgb: np.ndarray, side: Command) -> tuple[float, float]:
+        out = self.policy.act(image_rgb, side)
+        return out.steering, out.throttle
 
 
 class _RouteFailed(Exception):
@@ -166,8 +238,17 @@ def _record_with_retries(sim: Any, plan: RoutePlan, out: Path, noise: SteeringNo
     return None
 
 
-def record_route(sim: Any, plan: RoutePlan, seed: int, out: Path, noise: SteeringNoise) -> int:
-    """Drive one route with the expert and write it; raises _RouteFailed if it does not succeed."""
+def record_route(
+    sim: Any,
+    plan: RoutePlan,
+    seed: int,
+    out: Path,
+    noise: SteeringNoise,
+    driver: _PolicyDriver | None = None,
+) -> int:
+    """Drive one route and write the expert's labels. Without a driver the noisy expert drives
+    and a drive that fails raises _RouteFailed; with one, the driver drives and the route is
+    kept however it ends."""
     from phone_side.car.dataset import RouteWriter
     from phone_side.lab.sim.expert import Expert
 
@@ -180,20 +261,28 @@ def record_route(sim: Any, plan: RoutePlan, seed: int, out: Path, noise: Steerin
         "side": plan.side.value,
         "control_hz": sim.control_hz,
         "noise_scale": noise.scale,
+        "driver": "expert" if driver is None else "policy",
     }
     with RouteWriter(
-        out, plan.route_id, label=plan.side, source="sim", camera_profile="sim", extra=extra
+        out,
+        plan.route_id,
+        label=plan.side,
+        source="sim",
+        camera_profile=sim.camera_rig,
+        extra=extra,
     ) as writer:
         while True:
             steering, throttle, _ = expert.act()
             writer.add(image, round(sim.t_s * 1e9), steering, throttle)
-            executed = min(1.0, max(-1.0, steering + nudge()))
-            result = sim.step(executed, throttle)
+            if driver is None:
+                result = sim.step(min(1.0, max(-1.0, steering + nudge())), throttle)
+            else:
+                result = sim.step(*driver(image, plan.side))
             if result.done:
                 break
             image = result.image
         assert result.outcome is not None
-        if not result.outcome.success:
+        if driver is None and not result.outcome.success:
             raise _RouteFailed(f"{result.outcome.kind} {result.outcome.detail}")
         return int(writer.frames)
 
@@ -223,6 +312,21 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--noise", type=float, default=1.0, help="scale of the executed steering noise (0 = none)"
     )
+    parser.add_argument(
+        "--camera",
+        choices=("sim", "iphone"),
+        default="sim",
+        help="the simulator's camera rig: sim (320x160, the policy's input) or iphone (the "
+        "paper's 640x480 phone frame, cropped by the car's iphone profile)",
+    )
+    parser.add_argument("--workers", type=int, default=1, help="processes driving routes")
+    parser.add_argument(
+        "--policy",
+        metavar="MODEL",
+        help="let this policy drive (told each route's side) while the expert labels the "
+        "frames: a DAgger round (docs/policy.md)",
+    )
+    parser.add_argument("--prefix", default="", help="start every route id with this")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -240,6 +344,10 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             control_hz=args.hz,
             noise=SteeringNoise(scale=args.noise),
+            camera=args.camera,
+            workers=max(1, args.workers),
+            policy=args.policy,
+            prefix=args.prefix,
             progress=not args.no_progress,
         )
     except KeyboardInterrupt:

@@ -22,9 +22,9 @@ from tqdm import tqdm
 
 from phone_side.car.camera_profiles import CameraProfile, get_profile
 from phone_side.car.dataset import Dataset, DatasetError, Route, load_dataset, read_image_rgb
-from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
+from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from phone_side.car.policy.model import PolicyNet, to_input
-from phone_side.car.policy.vit import SIZES
+from phone_side.car.policy.vit import INPUT_NORMS, SIZES
 from phone_side.lab.training.augment import AugmentConfig, augment
 from phone_side.lab.training.loss import policy_loss
 from phone_side.lab.training.pretrained import (
@@ -44,6 +44,8 @@ class TrainConfig:
     out: str
     size: str = "micro"  # a key of vit.SIZES
     pretrained: str | None = None  # local torchvision/timm ViT state dict for the backbone
+    init: str | None = None  # a policy checkpoint to start from (a DAgger round's last model)
+    input_norm: str = "fixed"  # vit.ViTConfig.input_norm
     camera_profile: str | None = None  # None: the one all routes name
     epochs: int = 12
     batch_size: int = 32
@@ -66,6 +68,10 @@ class TrainConfig:
             raise ValueError(f"val_frac must be in [0, 1), got {self.val_frac}")
         if self.k < 0:
             raise ValueError(f"k must be >= 0, got {self.k}")
+        if self.input_norm not in INPUT_NORMS:
+            raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
+        if self.init is not None and self.pretrained is not None:
+            raise ValueError("give a checkpoint to start from or pretrained weights, not both")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -180,7 +186,13 @@ def evaluate(net: PolicyNet, s: Samples, k: float, batch_size: int) -> dict[str,
 
 
 def build_net(cfg: TrainConfig) -> PolicyNet:
-    vit_cfg = SIZES[cfg.size]
+    if cfg.init is not None:
+        start = load_checkpoint(cfg.init)
+        net = PolicyNet(start.model_config)
+        net.load_state_dict(start.state_dict)
+        log.info("starting from the weights of %s", cfg.init)
+        return net
+    vit_cfg = replace(SIZES[cfg.size], input_norm=cfg.input_norm)
     if cfg.pretrained is None:
         return PolicyNet(vit_cfg)
     weights = read_state_dict(cfg.pretrained)

@@ -27,11 +27,26 @@ def register(subparsers: Any) -> None:
     p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument(
+        "--augment",
+        choices=("basic", "strong"),
+        default="basic",
+        help="basic: flips and light jitter; strong: also swapped colour channels, grey "
+        "frames, sensor noise and JPEG artefacts (docs/policy.md)",
+    )
+    p.add_argument(
+        "--input-norm",
+        choices=("fixed", "per_image"),
+        default="fixed",
+        help="normalise pixels by fixed statistics or by each frame's own (white balance)",
+    )
+    p.add_argument("--init", help="policy checkpoint to start from instead of random weights")
     p.add_argument("--resume", action="store_true", help="continue from MODEL.state if present")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from phone_side.lab.training.augment import AUGMENT_PRESETS
     from phone_side.lab.training.train import TrainConfig, train
 
     try:
@@ -49,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
             frame_stride=args.frame_stride,
             seed=args.seed,
             threads=args.threads,
+            augment=AUGMENT_PRESETS[args.augment],
+            input_norm=args.input_norm,
+            init=args.init,
         )
     except ValueError as e:  # a bad option value
         print(f"codriver-car train: error: {e}")

@@ -82,3 +82,41 @@ def test_jitter_stays_uint8_and_changes_brightness() -> None:
     outs = [jitter_colour(image, AugmentConfig(), rng) for _ in range(20)]
     assert all(o.dtype == np.uint8 and o.shape == image.shape for o in outs)
     assert len({int(o.mean()) for o in outs}) > 5
+
+
+def test_strong_augment_swaps_channels_greys_and_adds_noise() -> None:
+    from phone_side.lab.training.augment import AUGMENT_PRESETS
+
+    image = np.zeros((16, 32, 3), np.uint8)
+    image[..., 0] = 200  # a red frame
+    rng = np.random.default_rng(0)
+    outs = [jitter_colour(image, AUGMENT_PRESETS["strong"], rng) for _ in range(60)]
+    assert all(o.dtype == np.uint8 and o.shape == image.shape for o in outs)
+    dominant = {int(o.reshape(-1, 3).mean(0).argmax()) for o in outs}
+    assert dominant == {0, 1, 2}  # red became green and blue in some frames
+    assert any(np.ptp(o.reshape(-1, 3).mean(0)) < 3 for o in outs)  # and grey in some
+    assert any(o[..., 0].std() > 1 for o in outs)  # sensor noise
+    # the basic preset keeps the old behaviour: the hue stays
+    basic = [jitter_colour(image, AugmentConfig(), rng) for _ in range(20)]
+    assert {int(o.reshape(-1, 3).mean(0).argmax()) for o in basic} == {0}
+
+
+def test_per_image_normalisation_sees_dim_light_as_normal() -> None:
+    from dataclasses import replace
+
+    from phone_side.car.policy.model import PolicyNet, to_input
+    from phone_side.car.policy.vit import ViTConfig
+
+    torch.manual_seed(0)
+    cfg = ViTConfig(dim=32, depth=1, heads=2, image_hw=(32, 64))
+    rng = np.random.default_rng(0)
+    bright = torch.from_numpy(rng.integers(60, 250, (1, 32, 64, 3), dtype=np.uint8))
+    dim = (bright.float() * 0.45).round().to(torch.uint8)  # the simulator's dim preset
+    for norm, close in (("per_image", True), ("fixed", False)):
+        torch.manual_seed(0)
+        net = PolicyNet(replace(cfg, input_norm=norm)).eval()
+        for head in (net.action_head, net.class_head):
+            torch.nn.init.normal_(head.weight, std=0.5)
+        with torch.no_grad():
+            a, b = net(to_input(bright))[1], net(to_input(dim))[1]
+        assert torch.allclose(a, b, atol=0.05) is close

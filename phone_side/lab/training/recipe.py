@@ -1,0 +1,164 @@
+"""`codriver-car recipe`: the whole making of a shipped policy, from generated scenes to a model.
+
+The `generalist` recipe (the shipped default) keeps the paper's protocol and randomizes
+everything else: one group ahead with both sides free gives a LEFT and a RIGHT route, an empty
+hall a MIDDLE route, every scene drawn fresh by the generator (train split), seen through the
+phone camera's full frame and the car's `iphone` crop. Then DAgger: the trained policy drives
+new scenes told each route's side, the expert labels the states it visits, and training goes on
+from its weights on all the data. Every step is skipped when its output is already complete,
+so an interrupted run continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Recipe:
+    description: str
+    scenes: int = 20  # `single` scenes (a LEFT and a RIGHT route each) and `empty` ones (MIDDLE)
+    dagger_rounds: int = 1
+    dagger_scenes: int = 12  # fresh scenes of each family per round
+    epochs: int = 5
+    dagger_epochs: int = 1
+    hz: float = 15.0  # recording rate: neighbouring frames at 30 Hz are near copies
+    camera: str = "iphone"
+    size: str = "micro"
+    augment: str = "strong"
+    input_norm: str = "per_image"
+    lr: float = 1e-3
+    dagger_lr: float = 5e-4
+    batch_size: int = 32
+    seed: int = 0
+
+
+RECIPES = {
+    "generalist": Recipe("the shipped default: generated scenes, phone frames, one DAgger round"),
+    "smoke": Recipe(
+        "a minute-long run of every step (tests)",
+        scenes=1, dagger_scenes=1, epochs=1, dagger_epochs=1, camera="sim",
+    ),
+}  # fmt: skip
+
+
+def run_recipe(
+    recipe: Recipe, work: Path, out: Path, workers: int = 2, threads: int = 2
+) -> dict[str, Any]:
+    """Make the model `out` in folder `work`; returns (and writes to work/recipe.json) the
+    figures: scenes, routes, frames and seconds of every step, and the final metrics."""
+    from phone_side.lab.sim.collect import SteeringNoise, collect
+    from phone_side.lab.sim.generate import write_scenes
+    from phone_side.lab.training.augment import AUGMENT_PRESETS
+    from phone_side.lab.training.train import TrainConfig, train
+
+    work.mkdir(parents=True, exist_ok=True)
+    routes_dir = work / "routes"
+    report: dict[str, Any] = {"recipe": asdict(recipe), "steps": []}
+    t_start = time.monotonic()
+
+    def step(name: str, t0: float, **figures: Any) -> None:
+        entry = {"step": name, "seconds": round(time.monotonic() - t0, 1), **figures}
+        report["steps"].append(entry)
+        log.info("recipe: %s", json.dumps(entry))
+
+    def scenes(seeds: range, tag: str) -> list[str]:
+        t0 = time.monotonic()
+        folder = work / "scenes"
+        paths = write_scenes(folder, "single", "train", seeds)
+        paths += write_scenes(folder, "empty", "train", seeds)
+        step(f"scenes {tag}", t0, scenes=len(paths))
+        return [str(p) for p in paths]
+
+    def gather(scenario_paths: list[str], tag: str, **kwargs: Any) -> None:
+        t0 = time.monotonic()
+        summary = collect(
+            routes_dir,
+            scenario_paths,
+            routes=len(scenario_paths) * 3 // 2,  # single: LEFT + RIGHT, empty: MIDDLE
+            seed=recipe.seed,
+            control_hz=recipe.hz,
+            noise=SteeringNoise(),
+            camera=recipe.camera,
+            workers=workers,
+            progress=False,
+            **kwargs,
+        )
+        step(
+            f"collect {tag}", t0, routes=summary.written + summary.skipped,
+            frames=summary.frames, failed=len(summary.failed),
+        )  # fmt: skip
+
+    def fit(model: Path, tag: str, **kwargs: Any) -> dict[str, Any]:
+        t0 = time.monotonic()
+        metrics = train(
+            TrainConfig(
+                data=str(routes_dir),
+                out=str(model),
+                size=recipe.size,
+                camera_profile=recipe.camera,
+                batch_size=recipe.batch_size,
+                seed=recipe.seed,
+                threads=threads,
+                augment=AUGMENT_PRESETS[recipe.augment],
+                input_norm=recipe.input_norm,
+                **kwargs,
+            ),
+            resume=True,
+        )
+        step(f"train {tag}", t0, samples=metrics.get("samples"), class_acc=metrics.get("class_acc"))
+        return metrics
+
+    gather(scenes(range(recipe.scenes), "round 0"), "round 0")
+    model = work / "round0.pt"
+    if not model.is_file():
+        fit(model, "round 0", epochs=recipe.epochs, lr=recipe.lr)
+    for r in range(1, recipe.dagger_rounds + 1):
+        first = recipe.scenes + (r - 1) * recipe.dagger_scenes
+        fresh = scenes(range(first, first + recipe.dagger_scenes), f"round {r}")
+        gather(fresh, f"dagger {r}", policy=str(model), prefix=f"dagger{r}_")
+        nxt = work / f"round{r}.pt"
+        if not nxt.is_file():
+            fit(
+                nxt, f"round {r}", epochs=recipe.dagger_epochs, lr=recipe.dagger_lr, init=str(model)
+            )
+        model = nxt
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(model, out)
+    report["seconds"] = round(time.monotonic() - t_start, 1)
+    report["model"] = str(out)
+    (work / "recipe.json").write_text(json.dumps(report, indent=1) + "\n")
+    return report
+
+
+# ---- command line ---------------------------------------------------------------------------
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "recipe",
+        help="make a policy from scratch: generated scenes, collection, training, DAgger",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("name", choices=sorted(RECIPES), help="which recipe (docs/policy.md)")
+    parser.add_argument("--work", type=Path, required=True, help="folder for scenes and routes")
+    parser.add_argument("--out", type=Path, required=True, help="model file to write (.pt)")
+    parser.add_argument("--workers", type=int, default=2, help="processes driving routes")
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads for training")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    report = run_recipe(RECIPES[args.name], args.work, args.out, max(1, args.workers), args.threads)
+    print(f"wrote {args.out} in {report['seconds']:.0f} s ({args.work / 'recipe.json'})")
+    return 0

@@ -1,0 +1,35 @@
+"""The recipe: scenes, collection, training and a DAgger round, end to end on a tiny budget."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from phone_side.car.dataset import load_dataset
+from phone_side.car.policy.load import load_policy
+from phone_side.lab.training.recipe import RECIPES, run_recipe
+
+
+def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
+    recipe = replace(RECIPES["smoke"], hz=5.0)
+    report = run_recipe(recipe, tmp_path / "work", tmp_path / "model.pt", workers=1, threads=1)
+    steps = [s["step"] for s in report["steps"]]
+    assert steps == [
+        "scenes round 0", "collect round 0", "train round 0",
+        "scenes round 1", "collect dagger 1", "train round 1",
+    ]  # fmt: skip
+    routes = load_dataset(tmp_path / "work" / "routes").routes
+    drivers = {r.id: r.extra["driver"] for r in routes}
+    assert sorted(drivers.values()) == ["expert"] * 3 + ["policy"] * 3
+    assert all(i.startswith("dagger1_") for i, d in drivers.items() if d == "policy")
+    policy = load_policy(tmp_path / "model.pt")
+    assert policy.profile.name == "sim"
+    assert json.loads((tmp_path / "work" / "recipe.json").read_text())["steps"][-1]["step"] == (
+        "train round 1"
+    )
+    # a second run finds every step done and only copies the model again
+    again = run_recipe(recipe, tmp_path / "work", tmp_path / "model.pt", workers=1, threads=1)
+    assert [s["step"] for s in again["steps"]] == [
+        "scenes round 0", "collect round 0", "scenes round 1", "collect dagger 1",
+    ]  # fmt: skip
