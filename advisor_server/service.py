@@ -269,7 +269,7 @@ class AdvisorServer:
             self._dropped(err.reason, f"from {raw.vehicle} seq {frame.seq}: {err}")
             return
         self.vehicles.frame_seen(frame)
-        request = AdviceRequest(frame.image, rgb, self.prompt, frame.meta)
+        request = AdviceRequest(frame.image, rgb, self.prompt, frame.meta, frame.camera)
         t_model_ns = time.monotonic_ns()
 
         def answer(advice: Advice) -> None:

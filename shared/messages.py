@@ -71,6 +71,22 @@ def _non_negative_float(name: str, value: Any) -> float:
     return float(value)
 
 
+CAMERA_GEOMETRY = {  # the frame camera's geometry: key -> (low, high)
+    "hfov_deg": (20.0, 170.0),  # horizontal field of view of the whole frame
+    "height_m": (0.02, 3.0),  # above the floor
+    "pitch_deg": (-60.0, 30.0),  # negative looks down
+}
+
+
+def _camera_geometry(name: str, value: Any) -> dict[str, float]:
+    if type(value) is not dict or set(value) != set(CAMERA_GEOMETRY):
+        raise _bad(name, f"expected a map of {', '.join(CAMERA_GEOMETRY)}, got {_show(value)}")
+    return {
+        key: _float_in(low, high)(f"{name}.{key}", value[key])
+        for key, (low, high) in CAMERA_GEOMETRY.items()
+    }
+
+
 def _text(max_chars: int) -> Check:
     def check(name: str, value: Any) -> str:
         if type(value) is not str or len(value) > max_chars:
@@ -236,6 +252,8 @@ class Frame(Message):
     height: int = _field(_int_in(1, MAX_DIMENSION_PX))
     image: bytes = _field(_image_bytes)
     meta: dict[str, Any] | None = _field(_optional(_meta), default=None)
+    # where the camera sits and how wide it sees, so an advisor can measure the floor
+    camera: dict[str, float] | None = _field(_optional(_camera_geometry), default=None)
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)

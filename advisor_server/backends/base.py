@@ -27,6 +27,7 @@ class AdviceRequest:
     rgb: np.ndarray  # (height, width, 3) uint8
     prompt: str
     meta: dict[str, Any] | None = None
+    camera: dict[str, float] | None = None  # the frame's camera geometry, when the car sent it
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

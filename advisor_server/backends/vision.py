@@ -1,10 +1,14 @@
 """The weight-free baseline: OpenCV free-space analysis (`advisor_server.freespace`).
 
 The embedded default: no model, no GPU, about 2 ms a frame, and a fallback when the
-model is down. Runs on worker threads (OpenCV releases the GIL).
+model is down. Runs on worker threads (OpenCV releases the GIL). The floor is measured with
+the camera geometry the frame carries (field of view, height, pitch); a frame without one is
+taken to come from the simulator's own camera (freespace.Params' defaults).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 from advisor_server.backends.base import Advice, AdviceRequest, WorkerThreads
 from advisor_server.freespace import Params, analyse
@@ -22,7 +26,8 @@ class VisionBackend:
         return None
 
     async def advise(self, request: AdviceRequest) -> Advice:
-        result = await self._threads.run(lambda: analyse(request.rgb, self._params))
+        params = params_for(self._params, request.camera)
+        result = await self._threads.run(lambda: analyse(request.rgb, params))
         return Advice(result.command, result.explain(), result.reason, result.confidence)
 
     async def ready(self) -> bool:
@@ -30,3 +35,15 @@ class VisionBackend:
 
     async def close(self) -> None:
         self._threads.close()
+
+
+def params_for(base: Params, camera: dict[str, float] | None) -> Params:
+    """`base` with the frame's camera geometry (wire Frame.camera) where it has one."""
+    if camera is None:
+        return base
+    return dataclasses.replace(
+        base,
+        fov_deg=camera["hfov_deg"],
+        camera_height_m=camera["height_m"],
+        camera_pitch_down_deg=-camera["pitch_deg"],
+    )

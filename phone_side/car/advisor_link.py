@@ -42,6 +42,7 @@ class FrameJob:
     t_capture_ns: int
     image_rgb: np.ndarray
     meta: dict[str, Any] | None = None
+    camera: dict[str, float] | None = None  # the wire Frame's camera geometry
 
 
 def frame_message(vehicle: str, job: FrameJob, jpeg_quality: int) -> Frame:
@@ -55,6 +56,7 @@ def frame_message(vehicle: str, job: FrameJob, jpeg_quality: int) -> Frame:
         height=height,
         image=encode_jpeg(job.image_rgb, jpeg_quality),
         meta=job.meta,
+        camera=job.camera,
     )
 
 

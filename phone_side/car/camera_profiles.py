@@ -28,6 +28,8 @@ class CameraProfile:
 
     input_hw: the frame size this camera delivers; None accepts any size (resize only).
     crop_rows / crop_cols: half-open [start, stop) pixel ranges of the raw frame.
+    hfov_deg: the raw frame's horizontal field of view, sent with frames to the advisor (with
+    the car's mount) so it can measure the floor; None where unknown.
     """
 
     name: str
@@ -36,6 +38,13 @@ class CameraProfile:
     crop_cols: tuple[int, int] | None = None
     out_height: int = POLICY_HEIGHT
     out_width: int = POLICY_WIDTH
+    hfov_deg: float | None = None
+
+    def geometry(self, height_m: float, pitch_deg: float) -> dict[str, float] | None:
+        """The wire Frame's `camera` for this camera on a mount; None without a known FOV."""
+        if self.hfov_deg is None:
+            return None
+        return {"hfov_deg": self.hfov_deg, "height_m": height_m, "pitch_deg": pitch_deg}
 
     def apply(self, image_rgb: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB as the camera gives it -> (out_height, out_width, 3) uint8 RGB."""
@@ -67,10 +76,10 @@ PROFILES: dict[str, CameraProfile] = {
     # The paper's iPhone ultra-wide camera: 640x480, 101 deg FOV; crop [140:330, 130:510] (a
     # 380x190 window, 2:1) and resize to 320x160.
     "iphone": CameraProfile(
-        "iphone", input_hw=(480, 640), crop_rows=(140, 330), crop_cols=(130, 510)
+        "iphone", input_hw=(480, 640), crop_rows=(140, 330), crop_cols=(130, 510), hfov_deg=101.0
     ),
-    # The simulator renders the policy's input directly: 320x160 RGB, used as is.
-    "sim": CameraProfile("sim", input_hw=(POLICY_HEIGHT, POLICY_WIDTH)),
+    # The simulator renders the policy's input directly: 320x160 RGB, 90 degrees, used as is.
+    "sim": CameraProfile("sim", input_hw=(POLICY_HEIGHT, POLICY_WIDTH), hfov_deg=90.0),
     # Already-cropped frames of any size (OpenBot's <n>_crop.jpeg): resize only.
     "resize": CameraProfile("resize", input_hw=None),
 }

@@ -163,6 +163,12 @@ class ControlLoop:
         self.camera = camera
         self.actuator = actuator
         self.policy = policy
+        profile = getattr(policy, "profile", None)  # a trained policy knows its camera
+        self._camera_geometry = (
+            profile.geometry(settings.camera_height_m, settings.camera_pitch_deg)
+            if profile is not None
+            else None
+        )
         self.clock = clock
         self.link = link
         self.recorder = recorder
@@ -287,7 +293,9 @@ class ControlLoop:
 
     def _offer_frame(self, now_ns: int, frame: CameraFrame) -> None:
         assert self.link is not None
-        job = FrameJob(self._seq + 1, frame.t_capture_ns, frame.image_rgb, frame.meta)
+        job = FrameJob(
+            self._seq + 1, frame.t_capture_ns, frame.image_rgb, frame.meta, self._camera_geometry
+        )
         if not self.link.offer_frame(job):
             self.publisher_busy += 1  # the previous frame is still being encoded or sent
             return

@@ -37,6 +37,14 @@ class DriveSettings:
         None, "advised by an instruction older than this, throttle x this / age", unit="s",
         none="off",
     )  # fmt: skip
+    camera_height_m: float = setting(
+        0.18, "the camera's height above the floor, sent to the advisor", unit="m",
+        flag="--camera-height",
+    )  # fmt: skip
+    camera_pitch_deg: float = setting(
+        -6.0, "the camera's pitch (negative looks down), sent to the advisor", unit="deg",
+        flag="--camera-pitch",
+    )  # fmt: skip
     camera_stall_s: float = setting(
         0.5, "stop when the newest camera frame is older than this", unit="s"
     )
@@ -54,6 +62,8 @@ class DriveSettings:
             raise ValueError("--advise-hz must be >= 0")
         if self.inflight < 1:
             raise ValueError("--inflight must be >= 1")
+        if not 0.02 <= self.camera_height_m <= 3.0 or not -60 <= self.camera_pitch_deg <= 30:
+            raise ValueError("--camera-height must be in [0.02, 3] m, --camera-pitch in [-60, 30]")
         if self.max_age_s <= 0:
             raise ValueError("--max-age must be > 0 s")
         if not 1 <= self.jpeg_quality <= 100:

@@ -87,3 +87,35 @@ def test_reports_the_geometry_it_decided_on(sim_frames: list[LabelledFrame]) -> 
     assert result.hallway_width_m is not None and 1.5 < result.hallway_width_m < 4.0
     assert result.blobs
     assert truth.value in result.explain()
+
+
+def test_the_frames_camera_geometry_measures_the_floor() -> None:
+    """A phone frame (640x480, 101 degrees) read with the geometry it carries puts the cone
+    where it is; read as the simulator's 90-degree camera it would be misplaced."""
+    from advisor_server.backends.vision import params_for
+    from advisor_server.freespace import Params
+    from phone_side.lab.sim.hallway_sim import HallwaySim
+
+    camera = {"hfov_deg": 101.0, "height_m": 0.18, "pitch_deg": -6.0}
+    params = params_for(Params(), camera)
+    assert (params.fov_deg, params.camera_height_m, params.camera_pitch_down_deg) == (
+        101.0, 0.18, 6.0,
+    )  # fmt: skip
+    assert params_for(Params(), None) == Params()
+    with HallwaySim("S010", camera="iphone") as sim:
+        rgb = sim.reset(0)
+        truth = 2.46 - (sim.pose[0] + sim.car.half_length_m)  # the cone's near edge, ahead
+        oracle = sim.oracle_command()
+
+    async def ask(geometry: dict[str, float] | None) -> Advice:
+        backend = VisionBackend(workers=1)
+        try:
+            jpeg = encode_jpeg(rgb, 85)
+            request = AdviceRequest(jpeg, decode_jpeg(jpeg), "unused", camera=geometry)
+            return await backend.advise(request)
+        finally:
+            await backend.close()
+
+    assert asyncio.run(ask(camera)).command is oracle
+    measured = analyse(rgb, params).blobs
+    assert measured and abs(min(b.ahead_m for b in measured) - truth) < 0.3

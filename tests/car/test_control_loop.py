@@ -181,3 +181,24 @@ def test_run_paces_ticks_and_stops() -> None:
     stop = threading.Event()
     ran = rig.loop.run(stop, max_ticks=10)
     assert ran == 10 and rig.loop.ticks == 10
+
+
+def test_frames_carry_the_camera_geometry_of_the_policys_profile() -> None:
+    from phone_side.car.advisor_link import frame_message
+    from phone_side.car.camera_profiles import get_profile
+    from shared import Frame, decode
+
+    rig = Rig()
+    rig.tick()
+    assert rig.link.frames[0].camera is None  # a policy without a camera profile: none sent
+    rig.policy.profile = get_profile("iphone")  # type: ignore[attr-defined]
+    rig.loop = ControlLoop(
+        DriveSettings(camera_height_m=0.21, camera_pitch_deg=-9.0), vehicle=VEHICLE,
+        camera=rig.camera, actuator=rig.actuator, policy=rig.policy, clock=rig.clock,
+        link=rig.link,
+    )  # fmt: skip
+    rig.tick()
+    job = rig.link.frames[-1]
+    assert job.camera == {"hfov_deg": 101.0, "height_m": 0.21, "pitch_deg": -9.0}
+    wire = decode(encode(frame_message(VEHICLE, job, 80)))
+    assert isinstance(wire, Frame) and wire.camera == job.camera

@@ -53,6 +53,14 @@ frames = st.builds(
     height=st.integers(1, 4096),
     image=st.binary(min_size=1, max_size=64),
     meta=st.none() | st.dictionaries(st.text(max_size=10), meta_values, max_size=5),
+    camera=st.none()
+    | st.fixed_dictionaries(
+        {
+            "hfov_deg": st.floats(20, 170),
+            "height_m": st.floats(0.02, 3.0),
+            "pitch_deg": st.floats(-60, 30),
+        }
+    ),
 )
 instructions = st.builds(
     Instruction,
@@ -142,6 +150,9 @@ def test_newer_version_is_rejected_clearly() -> None:
         ({"image": b""}, "image"),
         ({"meta": [1, 2]}, "meta"),
         ({"meta": {"k": float("nan")}}, "meta"),
+        ({"camera": {"hfov_deg": 90.0}}, "camera"),
+        ({"camera": {"hfov_deg": 200.0, "height_m": 0.2, "pitch_deg": 0.0}}, "camera.hfov_deg"),
+        ({"camera": {"hfov_deg": 90.0, "height_m": "high", "pitch_deg": 0.0}}, "camera.height_m"),
     ],
 )
 def test_bad_frame_fields_name_the_field(changes: dict[str, Any], field: str) -> None:
