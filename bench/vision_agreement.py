@@ -5,10 +5,13 @@ them as the car would, and runs the vision analysis. Frames are scored in two gr
 (phone_side.lab.sim.labelled): `decide` (the next blocking group's near edge is 0.3-3.0 m
 ahead: LEFT or RIGHT matters) and `middle` (no blocking group within the oracle's look-ahead).
 `--lighting dim,backlight` runs the same drives under other lighting presets too (rows per
-preset). `--json` adds one JSON line; it also reports the analysis time per frame.
+preset). `--split test` scores the generalization suite's generated scenes instead (one drive
+each, the phone rig, the geometry the car sends with each frame) over all frames, `other`
+(a group nearer than 0.3 m or being passed) included. `--json` adds one JSON line; it also
+reports the analysis time per frame.
 
     python -m bench.vision_agreement [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
-                                     [--lighting normal,dim,backlight]
+                                     [--lighting normal,dim,backlight] [--split val|test]
 """
 
 from __future__ import annotations
@@ -17,28 +20,43 @@ import argparse
 import collections
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
-from advisor_server.freespace import analyse
+from advisor_server.backends.vision import params_for
+from advisor_server.freespace import Params, analyse
 from bench.report import add_json_flag, emit_json
+from phone_side.car.camera_profiles import get_profile
 from phone_side.lab.sim.labelled import oracle_frames
+
+CATEGORIES = ("decide", "middle", "other")
 
 
 def measure(
-    scenarios: list[str], seeds: int, every: int, lightings: tuple[str, ...] = ("normal",)
+    scenarios: list[str],
+    seeds: int,
+    every: int,
+    lightings: tuple[str | None, ...] = ("normal",),
+    camera: str = "sim",
+    every_frame: bool = False,
 ) -> dict[str, Any]:
     counts: dict[tuple[str, str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
     seconds, analysed = 0.0, 0
+    # what the car sends with each frame: its profile's FOV on the default mount
+    params = params_for(Params(), get_profile(camera).geometry(0.18, -6.0))
     for lighting in lightings:
         for scenario in scenarios:
             for seed in range(seeds):
-                for frame in oracle_frames(scenario, seed, every, lighting):
+                frames = oracle_frames(
+                    scenario, seed, every, lighting, camera=camera, every_frame=every_frame
+                )
+                for frame in frames:
                     category, truth, rgb = frame.category, frame.command, frame.rgb
                     start = time.perf_counter()
-                    command = analyse(rgb).command
+                    command = analyse(rgb, params).command
                     seconds += time.perf_counter() - start
                     analysed += 1
-                    cell = counts[(lighting, scenario, category)]
+                    cell = counts[(lighting or "scene's", Path(scenario).stem, category)]
                     cell[0] += command is truth
                     cell[1] += 1
     rows: list[dict[str, Any]] = [
@@ -53,15 +71,35 @@ def measure(
         for (light, s, k), (a, c) in sorted(counts.items())
     ]
     totals: dict[str, dict[str, float | None]] = {}
-    for lighting in lightings:
+    for lighting in sorted({r["lighting"] for r in rows}):
         totals[lighting] = {}
-        for category in ("decide", "middle"):
-            picked = [r for r in rows if r["category"] == category and r["lighting"] == lighting]
+        for category in (*CATEGORIES, "all"):
+            picked = [
+                r for r in rows
+                if category in (r["category"], "all") and r["lighting"] == lighting
+            ]  # fmt: skip
             frames = sum(r["frames"] for r in picked)
             agree = sum(r["agree"] for r in picked)
             totals[lighting][category] = round(agree / frames, 3) if frames else None
     ms = round(1000 * seconds / max(analysed, 1), 2)
     return {"rows": rows, "totals": totals, "seeds": seeds, "every": every, "ms_per_frame": ms}
+
+
+def measure_split(split: str, every: int) -> dict[str, Any]:
+    """One oracle drive through each of the generalization suite's scenes of `split`, seen by
+    the phone rig, every frame scored."""
+    import tempfile
+
+    from phone_side.lab.evaluation.suite import GENERALIZATION_SCENES
+    from phone_side.lab.sim.generate import write_scenes
+
+    with tempfile.TemporaryDirectory(prefix="codriver-scenes-") as tmp:
+        paths = [
+            str(path)
+            for family, count in GENERALIZATION_SCENES
+            for path in write_scenes(Path(tmp), family, split, range(count))
+        ]
+        return measure(paths, 1, every, (None,), camera="iphone", every_frame=True)
 
 
 def main() -> int:
@@ -70,10 +108,16 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--every", type=int, default=3, help="sample every Nth control step")
     parser.add_argument("--lighting", default="normal", help="comma-separated lighting presets")
+    parser.add_argument(
+        "--split", choices=("val", "test"), help="the generalization suite's scenes instead"
+    )
     add_json_flag(parser)
     args = parser.parse_args()
-    lightings = tuple(args.lighting.split(","))
-    result = measure(args.scenarios.split(","), args.seeds, args.every, lightings)
+    if args.split:
+        result = measure_split(args.split, args.every)
+    else:
+        lightings = tuple(args.lighting.split(","))
+        result = measure(args.scenarios.split(","), args.seeds, args.every, lightings)
     print(f"{'lighting':>9} {'scenario':>18} {'category':>8} {'frames':>6} {'agree':>6}")
     for row in result["rows"]:
         print(
@@ -81,7 +125,7 @@ def main() -> int:
             f"{row['frames']:>6} {row['rate']:>6.3f}"
         )
     for lighting, total in result["totals"].items():
-        print(f"{lighting}: decide {total['decide']}, middle {total['middle']}")
+        print(f"{lighting}: " + ", ".join(f"{k} {v}" for k, v in total.items()))
     print(f"analysis: {result['ms_per_frame']} ms per frame")
     emit_json(args, result)
     return 0

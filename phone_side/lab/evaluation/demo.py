@@ -111,13 +111,15 @@ def _drive(
     from phone_side.car.advisor_link import ZenohLink
     from phone_side.car.control_loop import ControlLoop
     from phone_side.lab.evaluation.trial import wait_for
+    from phone_side.lab.sim.camera import rig_for_profile
     from phone_side.lab.sim.hallway_sim import HallwaySim
     from phone_side.lab.sim.platform import SimPlatform
     from shared import MonotonicClock, SessionConfig, open_session
 
     clock = MonotonicClock()
     session_config = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
-    sim = HallwaySim(scenario, seed=args.seed, control_hz=settings.rate_hz)
+    rig = rig_for_profile(policy.profile.name)
+    sim = HallwaySim(scenario, seed=args.seed, control_hz=settings.rate_hz, camera=rig)
     with (
         SimPlatform(sim, clock) as platform,  # closes the simulator
         open_session(session_config) as session,

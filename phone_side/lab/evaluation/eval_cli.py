@@ -46,7 +46,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument("--scenario", help="built-in scenario name or a scenario JSON file")
-    what.add_argument("--suite", choices=("paper", "tuning"), help="a predefined matrix")
+    what.add_argument(
+        "--suite", choices=("paper", "tuning", "generalization"), help="a predefined matrix"
+    )
+    parser.add_argument(
+        "--split",
+        choices=("val", "test"),
+        default="test",
+        help="generalization suite: the generated split to run (choose settings on val, "
+        "report test)",
+    )
     parser.add_argument("--trials", type=int, default=30, help="trials per setting (30)")
     parser.add_argument(
         "--advisor",
@@ -99,7 +108,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     from phone_side.lab.evaluation.report import print_summaries, write_suite_outputs
-    from phone_side.lab.evaluation.suite import paper_suite, single_batch, tuning_suite
+    from phone_side.lab.evaluation.suite import SUITES, single_batch
 
     if args.trials < 1 or args.workers < 1:
         print("codriver-car eval: error: --trials and --workers must be >= 1")
@@ -109,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
             batches = [single_batch(args)]
             _warn_if_stale_on_arrival(batches[0].settings)
         else:
-            batches = (paper_suite if args.suite == "paper" else tuning_suite)(args)
+            batches = SUITES[args.suite](args)
         _check_inputs(batches)
         started = time.monotonic()
         results = _run(batches, args)

@@ -59,13 +59,40 @@ def write_suite_outputs(
     latency only (the paper suite's sweep), else success per setting (the tuning suite)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(payload, indent=2))
-    (out / "results.md").write_text(markdown_table(batches, summaries))
     pairs = list(zip(batches, summaries, strict=True))
+    by_family = family_table(pairs)
+    (out / "results.md").write_text(by_family + "\n" + markdown_table(batches, summaries))
     sweep = [(b, s) for b, s in pairs if "latency" in b.name and b.settings.scenario == "zigzag"]
     if len({b.settings.latency_s for b, _ in sweep}) > 1:
         plot_latency_sweep(out / "latency.png", sweep)
     elif len(pairs) > 1:
         plot_settings(out / "settings.png", pairs)
+
+
+def family_table(pairs: Sequence[tuple[Batch, Summary]]) -> str:
+    """Successes per scene family and advisor, for batches on generated scenes (named
+    `<split>-<family>-<seed> <advisor>`); empty when there are none."""
+    counts: dict[str, dict[str, list[int]]] = {}
+    advisors: list[str] = []
+    for batch, summary in pairs:
+        scene, _, advisor = batch.name.partition(" ")
+        parts = scene.split("-")
+        if len(parts) != 3 or parts[0] not in ("train", "val", "test"):
+            continue
+        if advisor not in advisors:
+            advisors.append(advisor)
+        for family in (parts[1], "all"):
+            cell = counts.setdefault(family, {}).setdefault(advisor, [0, 0])
+            cell[0] += summary.successes
+            cell[1] += summary.trials
+    if not counts:
+        return ""
+    counts["all"] = counts.pop("all")  # the total last
+    lines = ["| family | " + " | ".join(advisors) + " |", "|---|" + "---|" * len(advisors)]
+    for family, row in counts.items():
+        cells = [f"{row[a][0]}/{row[a][1]}" if a in row else "" for a in advisors]
+        lines.append(f"| {family} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> None:

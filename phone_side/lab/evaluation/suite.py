@@ -1,10 +1,12 @@
-"""What to evaluate: one setting from the command line, or the paper's matrix."""
+"""What to evaluate: one setting from the command line, the paper's matrix, the tuning suite,
+or the generalization suite (generated scenes of a held-out split)."""
 
 from __future__ import annotations
 
 import argparse
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from phone_side.car.settings import DriveSettings
 from phone_side.lab.evaluation.settings import TrialSettings
@@ -16,6 +18,11 @@ PAPER_ADVISORS = (None, "vision", "oracle")
 LATENCIES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
 TUNED_LATENCIES_S = (1.0, 2.0, 4.0, 8.0)
 ERROR_RATES = (0.1, 0.3, 0.5)  # a wrong answer's chance: how right must a VLM be?
+# The generalization suite's scenes: (family, count) of the chosen split, seeds 0..count-1.
+GENERALIZATION_SCENES = (
+    ("one", 6), ("two", 5), ("mirror", 5), ("three", 6),
+    ("narrow", 5), ("wide", 5), ("dim", 4), ("backlight", 4),
+)  # fmt: skip
 PIPELINE_FRAMES = 20  # the most frames the tuned setting keeps in flight for one car
 # The oldest advice the tuned setting drove on at full speed (2 s latency, 20 frames in flight:
 # age p90 2.10 s); older advice slows the car in proportion, so it goes no farther per answer.
@@ -161,3 +168,27 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
         _batch(f"zigzag {backend} latency {latency_s:g}s {label}", settings, backend, args)
         for label, settings in variants.items()
     ]
+
+
+def generalization_suite(args: argparse.Namespace) -> list[Batch]:
+    """One trial per generated scene of the split (`--split`, test unless given) for the
+    policy alone, the advisor under test and the oracle. The scenes are written to OUT/scenes
+    (the same files every time: the generator is seeded), so a failed trial can be replayed."""
+    from phone_side.lab.sim.generate import write_scenes
+
+    if args.out is None:
+        raise ValueError("--suite generalization needs --out DIR (its scenes are written there)")
+    under_test = args.backend if args.backend != "oracle" else "vision"
+    paths: list[Path] = []
+    for family, count in GENERALIZATION_SCENES:
+        paths += write_scenes(args.out / "scenes", family, args.split, range(count))
+    seeds = (args.seed,)
+    return [
+        replace(_batch(f"{path.stem} {backend or 'none'}", _base(args, str(path)), backend, args),
+                seeds=seeds)
+        for path in paths
+        for backend in (None, under_test, "oracle")
+    ]  # fmt: skip
+
+
+SUITES = {"paper": paper_suite, "tuning": tuning_suite, "generalization": generalization_suite}

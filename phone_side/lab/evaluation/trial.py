@@ -34,6 +34,7 @@ class Driver:
         connect_timeout_s: float = 15.0,
     ) -> None:
         from phone_side.car.policy.load import load_policy
+        from phone_side.lab.sim.camera import rig_for_profile
         from phone_side.lab.sim.hallway_sim import HallwaySim
         from phone_side.lab.sim.scenario import load_scenario
 
@@ -45,7 +46,10 @@ class Driver:
         self.tick_ns = round(1e9 / driving.rate_hz)
         scenario = load_scenario(settings.scenario)
         self.max_ticks = int((scenario.timeout_s + 1.0) * driving.rate_hz)
-        self.platform = SimPlatform(HallwaySim(scenario, control_hz=driving.rate_hz), self.clock)
+        policy = load_policy(driving.policy, threads=driving.threads)
+        rig = rig_for_profile(policy.profile.name)  # the camera the policy was trained for
+        sim = HallwaySim(scenario, control_hz=driving.rate_hz, camera=rig)
+        self.platform = SimPlatform(sim, self.clock)
         self.gate: LatencyGate | None = None
         self.link: EvalLink | FixedAdvice | None = None
         if settings.advisor == "fixed":
@@ -73,7 +77,7 @@ class Driver:
             vehicle=vehicle,
             camera=self.platform.camera,
             actuator=self.platform.actuator,
-            policy=load_policy(driving.policy, threads=driving.threads),
+            policy=policy,
             clock=self.clock,
             link=self.link,
             stepped=True,

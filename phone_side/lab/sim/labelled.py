@@ -1,9 +1,10 @@
 """Frames the oracle labels along an expert drive: what an advisor is judged against in
 simulation (`bench/vision_agreement.py`, the vision backend's tests).
 
-A frame is kept in one of two categories: `decide` (the next blocking group's near edge is
-0.3-3.0 m ahead, so LEFT or RIGHT matters) and `middle` (no blocking group within the oracle's
-look-ahead); frames in between are skipped.
+A frame falls in one of three categories: `decide` (the next blocking group's near edge is
+0.3-3.0 m ahead, so LEFT or RIGHT matters), `middle` (no blocking group within the oracle's
+look-ahead) and `other` (a group nearer than 0.3 m, being passed, or 3-4 m ahead); `other`
+frames come only when asked for, so a score over all frames is one flag away.
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ DECIDE_M = (0.3, 3.0)
 
 @dataclass(frozen=True)
 class LabelledFrame:
-    category: str  # decide | middle
+    category: str  # decide | middle | other
     command: Command  # the oracle's
-    rgb: np.ndarray  # (160, 320, 3) uint8, as the server decodes it after the wire's JPEG
+    rgb: np.ndarray  # (H, W, 3) uint8 as the rig renders it, after the wire's JPEG
 
 
 def oracle_frames(
@@ -35,11 +36,12 @@ def oracle_frames(
     every: int,
     lighting: str | None = None,
     jpeg_quality: int = 85,
+    camera: str = "sim",
+    every_frame: bool = False,
 ) -> Iterator[LabelledFrame]:
-    """Every `every`-th control step of the oracle expert's drive through `scenario`."""
-    with HallwaySim(
-        load_scenario(scenario), seed=seed, width=320, height=160, lighting=lighting
-    ) as sim:
+    """Every `every`-th control step of the oracle expert's drive through `scenario` (a name or
+    a path), seen by the `camera` rig; `other` frames too when every_frame."""
+    with HallwaySim(load_scenario(scenario), seed=seed, lighting=lighting, camera=camera) as sim:
         sim.reset()
         expert = Expert(sim, "oracle")
         step = 0
@@ -57,6 +59,8 @@ def oracle_frames(
                 category = "middle"
             elif DECIDE_M[0] <= group.x_min_m - (x_m + sim.car.half_length_m) <= DECIDE_M[1]:
                 category = "decide"
+            elif every_frame:
+                category = "other"
             else:
                 continue
             rgb = decode_jpeg(encode_jpeg(result.image, jpeg_quality))

@@ -107,13 +107,21 @@ class _SimActuator:
 
 def _add_args(group: argparse._ArgumentGroup) -> None:
     group.add_argument("--scenario", default="S010", help="simulator scenario")
+    group.add_argument(
+        "--sim-camera",
+        choices=("sim", "iphone"),
+        help="the simulator's camera rig (default: the one the policy's camera profile takes)",
+    )
 
 
 def _open(args: argparse.Namespace, clock: Clock, rate_hz: float) -> Platform:
+    from phone_side.car.policy.load import load_policy
+    from phone_side.lab.sim.camera import rig_for_profile
     from phone_side.lab.sim.hallway_sim import HallwaySim
     from phone_side.lab.sim.scenario import load_scenario
 
-    sim = HallwaySim(load_scenario(args.scenario), seed=args.seed, control_hz=rate_hz)
+    rig = args.sim_camera or rig_for_profile(load_policy(args.policy).profile.name)
+    sim = HallwaySim(load_scenario(args.scenario), seed=args.seed, control_hz=rate_hz, camera=rig)
     return SimPlatform(sim, clock).as_platform()
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 from phone_side.lab.evaluation.report import _series, write_suite_outputs
 from phone_side.lab.evaluation.settings import TrialSettings
@@ -42,3 +43,19 @@ def test_a_latency_sweep_gets_success_against_latency(tmp_path: Path) -> None:
     names = {_series(b) for b in batches}
     tuned = Batch("zigzag oracle tuned latency 4s", replace(ZIGZAG, latency_s=4.0), (0,), "oracle")
     assert names | {_series(tuned)} == {"oracle", "vision", "oracle tuned"}
+
+
+def test_family_table_counts_generated_scenes_per_family_and_advisor() -> None:
+    from phone_side.lab.evaluation.report import family_table
+
+    def pair(name: str, successes: int) -> tuple:
+        batch = SimpleNamespace(name=name)
+        return batch, SimpleNamespace(successes=successes, trials=1)
+
+    table = family_table(
+        [pair("test-one-000 none", 0), pair("test-one-000 oracle", 1),
+         pair("test-dim-000 none", 1), pair("test-dim-000 oracle", 1), pair("zigzag oracle", 1)]
+    )  # fmt: skip
+    assert table.splitlines()[0] == "| family | none | oracle |"
+    assert "| one | 0/1 | 1/1 |" in table and table.splitlines()[-1] == "| all | 1/2 | 2/2 |"
+    assert family_table([pair("zigzag oracle", 1)]) == ""

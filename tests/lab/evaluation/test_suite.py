@@ -51,3 +51,21 @@ def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting()
     assert car["speed cap 0.5"].max_throttle == 0.5
     assert car["inflight 20 + speed cap 0.75"].max_throttle == 0.75
     assert all(s.scenario == "zigzag" and s.advisor == "server" for s in suite.values())
+
+
+def test_the_generalization_suite_runs_every_scene_once_per_advisor(
+    tmp_path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from phone_side.lab.evaluation import suite
+
+    monkeypatch.setattr(suite, "GENERALIZATION_SCENES", (("one", 2), ("dim", 1)))
+    args = _args("--suite", "generalization", "--out", str(tmp_path), "--split", "val")
+    batches = suite.generalization_suite(args)
+    names = [b.name for b in batches]
+    assert names[:3] == ["val-one-000 none", "val-one-000 vision", "val-one-000 oracle"]
+    assert len(batches) == 9 and all(b.seeds == (0,) for b in batches)
+    assert sorted(p.name for p in (tmp_path / "scenes").iterdir()) == [
+        "val-dim-000.json", "val-one-000.json", "val-one-001.json",
+    ]  # fmt: skip
+    with pytest.raises(ValueError, match="needs --out"):
+        suite.generalization_suite(_args("--suite", "generalization"))
