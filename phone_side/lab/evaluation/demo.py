@@ -22,7 +22,9 @@ from shared import CodriverError, Command, Mode, add_setting_args, given_setting
 if TYPE_CHECKING:
     from PIL import Image
 
-    from phone_side.car.control_loop import Policy, TickReport
+    from phone_side.car.control_loop import TickReport
+    from phone_side.car.policy.inference import DrivingPolicy
+    from phone_side.car.policy.onnx_inference import OnnxPolicy
     from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
     from phone_side.lab.sim.scenario import Scenario
 
@@ -105,7 +107,7 @@ def _drive(
     args: argparse.Namespace,
     settings: DriveSettings,
     scenario: Scenario,
-    policy: Policy,
+    policy: DrivingPolicy | OnnxPolicy,
     endpoint: str,
 ) -> tuple[Recording, Outcome | None]:
     from phone_side.car.advisor_link import ZenohLink

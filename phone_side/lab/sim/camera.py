@@ -132,9 +132,9 @@ class Camera:
             (r0, r1), (c0, c1) = window
             if not (0 <= r0 < r1 <= height and 0 <= c0 < c1 <= width):
                 raise ValueError(f"window {window} is outside the {width}x{height} frame")
-            x = lambda col: -half_w + 2 * half_w * col / width  # noqa: E731
-            y = lambda row: half_h - 2 * half_h * row / height  # noqa: E731
-            self._window_proj = _frustum_matrix(x(c0), x(c1), y(r1), y(r0))
+            left, right = (-half_w + 2 * half_w * col / width for col in (c0, c1))
+            top, bottom = (half_h - 2 * half_h * row / height for row in (r0, r1))
+            self._window_proj = _frustum_matrix(left, right, bottom, top)
         self._cols = np.arange(width, dtype=np.float32)
         self._rows = np.arange(height, dtype=np.float32)
 
@@ -205,8 +205,10 @@ class Camera:
         if self.sensor.jpeg_quality:
             params = (cv2.IMWRITE_JPEG_QUALITY, self.sensor.jpeg_quality)
             ok, data = cv2.imencode(".jpg", image[:, :, ::-1], params)
-            assert ok
-            image = np.ascontiguousarray(cv2.imdecode(data, cv2.IMREAD_COLOR)[:, :, ::-1])
+            decoded = cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else None
+            if decoded is None:
+                raise RuntimeError("OpenCV could not round-trip a frame through JPEG")
+            image = np.ascontiguousarray(decoded[:, :, ::-1])
         return image
 
     def _glare(self, image: np.ndarray, view: tuple[float, ...]) -> np.ndarray:

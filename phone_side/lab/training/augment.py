@@ -69,8 +69,9 @@ def jitter_colour(
     if cfg.jpeg and rng.random() < cfg.jpeg:
         quality = (cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(30, 91)))
         ok, data = cv2.imencode(".jpg", jittered, quality)
-        if ok:  # the channel order does not matter for a round trip
-            jittered = cv2.imdecode(data, cv2.IMREAD_COLOR)
+        decoded = cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else None
+        if decoded is not None:  # the channel order does not matter for a round trip
+            jittered = decoded
     return jittered
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 from phone_side.lab.evaluation.report import _series, write_suite_outputs
 from phone_side.lab.evaluation.settings import TrialSettings
@@ -48,7 +49,7 @@ def test_a_latency_sweep_gets_success_against_latency(tmp_path: Path) -> None:
 def test_family_table_counts_generated_scenes_per_family_and_advisor() -> None:
     from phone_side.lab.evaluation.report import family_table
 
-    def pair(name: str, successes: int) -> tuple:
+    def pair(name: str, successes: int) -> tuple[Any, Any]:
         batch = SimpleNamespace(name=name)
         return batch, SimpleNamespace(successes=successes, trials=1)
 

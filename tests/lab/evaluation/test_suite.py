@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 
@@ -54,7 +55,7 @@ def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting()
 
 
 def test_the_generalization_suite_runs_every_scene_once_per_advisor(
-    tmp_path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from phone_side.lab.evaluation import suite
 

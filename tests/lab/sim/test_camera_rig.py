@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -31,7 +35,7 @@ def test_a_windowed_rig_refuses_another_size() -> None:
         HallwaySim("S010", camera="gopro")
 
 
-def _scene(**changes: object) -> dict:
+def _scene(**changes: object) -> dict[str, Any]:
     doc = generate("one", "test", 0, check=False)
     doc.update(changes)
     return doc
@@ -73,7 +77,7 @@ def test_every_kind_renders_and_is_hit() -> None:
         ({"lighting": "neon"}, "lighting: must be one of"),
     ],
 )
-def test_bad_scene_fields_name_the_field(change: dict, message: str) -> None:
+def test_bad_scene_fields_name_the_field(change: dict[str, Any], message: str) -> None:
     doc = {**load_scenario_doc("S010"), **change}
     with pytest.raises(ScenarioError, match=message):
         parse_scenario(doc, source="s.json", default_name="s")
@@ -90,7 +94,6 @@ def test_bad_hallway_look_and_ball_height() -> None:
         parse_scenario(doc, source="s.json", default_name="s")
 
 
-def load_scenario_doc(name: str) -> dict:
-    import json
-
-    return json.loads(open(load_scenario(name).source).read())
+def load_scenario_doc(name: str) -> dict[str, Any]:
+    doc: dict[str, Any] = json.loads(Path(load_scenario(name).source).read_text())
+    return doc
