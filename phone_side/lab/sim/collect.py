@@ -168,7 +168,8 @@ class _Job:
         from phone_side.lab.sim.hallway_sim import HallwaySim
 
         summary = CollectSummary()
-        sims: dict[str, HallwaySim] = {}
+        sim: HallwaySim | None = None  # one open world at a time: generated scenes are many
+        opened = ""  # the scenario `sim` drives
         driver = None if self.policy is None else _PolicyDriver(self.policy)
         try:
             for plan in tqdm(plans, desc="routes", disable=not self.progress):
@@ -181,19 +182,17 @@ class _Job:
                     except DatasetError as e:
                         log.warning("redoing %s: %s", plan.route_id, e)
                     shutil.rmtree(route_dir)
-                if plan.scenario not in sims:
-                    for sim in sims.values():  # one open world at a time: scenes are many
+                if sim is None or opened != plan.scenario:
+                    if sim is not None:
                         sim.close()
-                    sims = {
-                        plan.scenario: HallwaySim(
-                            plan.scenario,
-                            width=self.width,
-                            height=self.height,
-                            control_hz=self.control_hz,
-                            camera=self.camera,
-                        )
-                    }
-                sim = sims[plan.scenario]
+                    opened = plan.scenario
+                    sim = HallwaySim(
+                        plan.scenario,
+                        width=self.width,
+                        height=self.height,
+                        control_hz=self.control_hz,
+                        camera=self.camera,
+                    )
                 if driver is None:
                     frames = _record_with_retries(sim, plan, self.out, self.noise)
                 else:
@@ -204,7 +203,7 @@ class _Job:
                     summary.written += 1
                     summary.frames += frames
         finally:
-            for sim in sims.values():
+            if sim is not None:
                 sim.close()
         return summary
 

@@ -27,10 +27,10 @@ log = logging.getLogger(__name__)
 class Recipe:
     description: str
     scenes: int = 20  # `single` scenes (a LEFT and a RIGHT route each) and `empty` ones (MIDDLE)
-    dagger_rounds: int = 1
+    dagger_rounds: int = 2
     dagger_scenes: int = 12  # fresh scenes of each family per round
     epochs: int = 5
-    dagger_epochs: int = 1
+    dagger_epochs: int = 2
     hz: float = 15.0  # recording rate: neighbouring frames at 30 Hz are near copies
     camera: str = "iphone"
     size: str = "micro"
@@ -43,7 +43,7 @@ class Recipe:
 
 
 RECIPES = {
-    "generalist": Recipe("the shipped default: generated scenes, phone frames, one DAgger round"),
+    "generalist": Recipe("the shipped default: generated scenes, phone frames, two DAgger rounds"),
     "smoke": Recipe(
         "a minute-long run of every step (tests)",
         scenes=1, dagger_scenes=1, epochs=1, dagger_epochs=1, camera="sim",
