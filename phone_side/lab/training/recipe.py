@@ -46,7 +46,7 @@ RECIPES = {
     "generalist": Recipe("the shipped default: generated scenes, phone frames, two DAgger rounds"),
     "smoke": Recipe(
         "a minute-long run of every step (tests)",
-        scenes=1, dagger_scenes=1, epochs=1, dagger_epochs=1, camera="sim",
+        scenes=1, dagger_rounds=1, dagger_scenes=1, epochs=1, dagger_epochs=1, camera="sim",
     ),
 }  # fmt: skip
 
