@@ -120,7 +120,8 @@ def _open(args: argparse.Namespace, clock: Clock, rate_hz: float) -> Platform:
     from phone_side.lab.sim.hallway_sim import HallwaySim
     from phone_side.lab.sim.scenario import load_scenario
 
-    rig = args.sim_camera or rig_for_profile(load_policy(args.policy).profile.name)
+    policy = getattr(args, "policy", None)  # a setting flag: absent unless given
+    rig = args.sim_camera or rig_for_profile(load_policy(policy).profile.name)
     sim = HallwaySim(load_scenario(args.scenario), seed=args.seed, control_hz=rate_hz, camera=rig)
     return SimPlatform(sim, clock).as_platform()
 
