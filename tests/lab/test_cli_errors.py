@@ -42,18 +42,18 @@ def test_one_line_and_exit_2(
 def test_a_camera_that_does_not_fit_the_policy_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """A 320x160 video and the shipped policy, made for a phone's 640x480 frames: the drive
-    stops at the first frame and says which sizes disagree."""
-    video = tmp_path / "small.avi"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), 30, (320, 160))
+    """A phone-sized video (640x480) and the shipped policy, trained on the simulator's
+    320x160 renders: the drive stops at the first frame and says which sizes disagree."""
+    video = tmp_path / "phone.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), 30, (640, 480))
     for value in range(30):
-        writer.write(np.full((160, 320, 3), value * 8, np.uint8))
+        writer.write(np.full((480, 640, 3), value * 8, np.uint8))
     writer.release()
     argv = ["drive", "--platform", "dry-run", "--camera", str(video), "--advisor", "none"]
     assert main(argv) == 2
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[-1].startswith("codriver-car drive: error: the camera gives 320x160 (WxH)")
-    assert "'iphone' takes 640x480" in lines[-1]
+    assert lines[-1].startswith("codriver-car drive: error: the camera gives 640x480 (WxH)")
+    assert "'sim' takes 320x160" in lines[-1]
 
 
 def test_an_endpoint_where_nothing_listens_is_named(capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,8 +1,8 @@
 """`codriver-car recipe`: the whole making of a shipped policy, from generated scenes to a model.
 
-The `generalist` recipe (the shipped default) keeps the paper's protocol and randomizes
-everything else: one group ahead with both sides free gives a LEFT and a RIGHT route, an empty
-hall a MIDDLE route, every scene drawn fresh by the generator (train split), seen through the
+The `generalist` recipe (it made the shipped generalist.pt) keeps the paper's protocol and
+randomizes everything else: one group ahead with both sides free gives a LEFT and a RIGHT
+route, an empty hall a MIDDLE route, every scene drawn fresh by the generator (train split), seen through the
 phone camera's full frame and the car's `iphone` crop. Then DAgger: the trained policy drives
 new scenes told each route's side, the expert labels the states it visits, and training goes on
 from its weights on all the data. Every step is skipped when its output is already complete,
@@ -43,7 +43,7 @@ class Recipe:
 
 
 RECIPES = {
-    "generalist": Recipe("the shipped default: generated scenes, phone frames, two DAgger rounds"),
+    "generalist": Recipe("generalist.pt: generated scenes, phone frames, two DAgger rounds"),
     "smoke": Recipe(
         "a minute-long run of every step (tests)",
         scenes=1, dagger_rounds=1, dagger_scenes=1, epochs=1, dagger_epochs=1, camera="sim",
