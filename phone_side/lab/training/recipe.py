@@ -5,8 +5,8 @@ randomizes everything else: one group ahead with both sides free gives a LEFT an
 route, an empty hall a MIDDLE route, every scene drawn fresh by the generator (train split),
 seen through the phone camera's full frame and the car's `iphone` crop. Then DAgger: the
 trained policy drives new scenes told each route's side, the expert labels the states it
-visits, and training goes on from its weights on all the data. Every step is skipped when its output is already complete,
-so an interrupted run continues where it stopped.
+visits, and training goes on from its weights on all the data. Every step is skipped when its
+output is already complete, so an interrupted run continues where it stopped.
 """
 
 from __future__ import annotations
