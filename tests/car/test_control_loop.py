@@ -191,7 +191,7 @@ def test_frames_carry_the_camera_geometry_of_the_policys_profile() -> None:
     rig = Rig()
     rig.tick()
     assert rig.link.frames[0].camera is None  # a policy without a camera profile: none sent
-    rig.policy.profile = get_profile("iphone")  # type: ignore[attr-defined]
+    rig.policy.profile = get_profile("iphone")  # type: ignore[attr-defined]  # the fake gains one
     rig.loop = ControlLoop(
         DriveSettings(camera_height_m=0.21, camera_pitch_deg=-9.0), vehicle=VEHICLE,
         camera=rig.camera, actuator=rig.actuator, policy=rig.policy, clock=rig.clock,
