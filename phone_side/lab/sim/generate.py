@@ -154,7 +154,7 @@ class _Drawer:
     """One draw of a scene from a family; every random choice goes through self.rng."""
 
     def __init__(self, rng: np.random.Generator, split: str, family: Family) -> None:
-        self.rng, self.split, self.family = rng, split, family
+        self.rng, self.family = rng, family
         self.held_out = split != "train"
 
     def u(self, lo: float, hi: float) -> float:
