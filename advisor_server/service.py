@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -341,6 +342,7 @@ class AdvisorServer:
             t_server_recv_ns=raw.t_recv_ns if raw is not None else t_done_ns,
             t_server_done_ns=t_done_ns,
             reasoning=_bounded(reasoning),
+            valid_for_m=advice.valid_for_m,
         )
 
     def _publish(self, instruction: Instruction) -> None:
@@ -490,6 +492,11 @@ def _invalid_advice(advice: object) -> str | None:
         type(confidence) not in (int, float) or not 0.0 <= confidence <= 1.0
     ):
         return f"confidence {confidence!r:.40} is not a number in 0..1"
+    valid_for_m = advice.valid_for_m
+    if valid_for_m is not None and (
+        type(valid_for_m) not in (int, float) or not 0.0 <= valid_for_m < math.inf
+    ):
+        return f"valid_for_m {valid_for_m!r:.40} is not a finite number >= 0"
     return None
 
 

@@ -272,6 +272,9 @@ class Instruction(Message):
     t_server_recv_ns: int = _field(_u64)  # server clock; only the difference is meaningful
     t_server_done_ns: int = _field(_u64)
     reasoning: str | None = _field(_optional(_text(MAX_REASONING_CHARS)), default=None)
+    # how far past the frame's capture point the command holds (the decision it is about is
+    # then passed), so a car can age advice by the distance it drove; None: not known
+    valid_for_m: float | None = _field(_optional(_non_negative_float), default=None)
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)

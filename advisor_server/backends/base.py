@@ -38,6 +38,7 @@ class Advice:
     text: str
     reason: str | None = None
     confidence: float | None = None
+    valid_for_m: float | None = None  # metres past the frame's capture the command holds
 
 
 class BackendError(Exception):

@@ -6,6 +6,7 @@ from advisor_server.backends.base import Advice, AdviceRequest
 from shared import Command
 
 META_KEY = "oracle"
+SPAN_KEY = "oracle_valid_for_m"  # how far the car may drive before the answer changes
 
 
 class OracleBackend:
@@ -20,7 +21,9 @@ class OracleBackend:
         command = Command.from_word(value) if isinstance(value, str) else None
         if command is None or command.value != str(value).upper():
             return Advice(None, "the frame carries no oracle label", reason="no_oracle")
-        return Advice(command, f"oracle: {command.value}", confidence=1.0)
+        span = (request.meta or {}).get(SPAN_KEY)
+        valid_for_m = float(span) if isinstance(span, (int, float)) and 0 <= span < 1e6 else None
+        return Advice(command, f"oracle: {command.value}", confidence=1.0, valid_for_m=valid_for_m)
 
     async def ready(self) -> bool:
         return True

@@ -29,6 +29,15 @@ def test_oracle_answer_echoes_the_frame(start_server: Start, car: Car) -> None:
     assert server.stats.instructions.get(command="LEFT") == 1
 
 
+def test_oracle_says_how_far_its_answer_holds(start_server: Start, car: Car) -> None:
+    start_server()
+    car.send(frame("car-1", 1, {"oracle": "RIGHT", "oracle_valid_for_m": 2.5}))
+    car.send(frame("car-2", 1, {"oracle": "RIGHT", "oracle_valid_for_m": "far"}))
+    answers = {a.vehicle: a for a in car.collect(2)}
+    assert answers["car-1"].valid_for_m == 2.5
+    assert answers["car-2"].valid_for_m is None and answers["car-2"].command is Command.RIGHT
+
+
 def test_no_oracle_label_gives_nil_with_reason(start_server: Start, car: Car) -> None:
     server = start_server()
     car.send(frame("car-1", 1))

@@ -185,6 +185,9 @@ class HallwaySim:
         return {
             "scenario": self.scenario.name,
             "oracle": self.oracle_command().value,
+            "oracle_valid_for_m": round(
+                oracle.span_at(self.groups, x_m, self.scenario.hallway.length_m, self.car), 3
+            ),
             "t_sim_s": round(float(self.t_s), 6),
             "x_m": round(x_m, 4),
             "y_m": round(y_m, 4),

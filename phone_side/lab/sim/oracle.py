@@ -14,6 +14,8 @@ Definitions (all in the hallway frame, y positive = left):
 - command at a pose: the side with the wider gap for the first blocking group that is not yet
   passed (car rear beyond its far edge) and whose near edge is within LOOKAHEAD_M of the car's
   front; MIDDLE when there is none. Ties go RIGHT.
+- span at a pose: how far down the hallway the car may drive before that command changes (the
+  group is passed, or the next one comes within LOOKAHEAD_M), sent as the answer's validity.
 """
 
 from __future__ import annotations
@@ -151,3 +153,14 @@ def command_at(groups: tuple[Group, ...], x_m: float, car: CarSpec = CAR) -> Com
     """The oracle instruction for a car whose centre is at x_m."""
     group = next_group(groups, x_m, car)
     return Command.MIDDLE if group is None else group.side
+
+
+def span_at(groups: tuple[Group, ...], x_m: float, end_x_m: float, car: CarSpec = CAR) -> float:
+    """Metres down the hallway from x_m until `command_at` changes (at most to `end_x_m`)."""
+    group = next_group(groups, x_m, car)
+    if group is not None:  # holds until the car's rear is past the group
+        return max(0.0, group.x_max_m + PASSED_MARGIN_M + car.half_length_m - x_m)
+    for g in groups:  # MIDDLE holds until the next blocking group comes within the lookahead
+        if g.blocking and g.x_min_m - (x_m + car.half_length_m) >= LOOKAHEAD_M:
+            return g.x_min_m - LOOKAHEAD_M - car.half_length_m - x_m
+    return max(0.0, end_x_m - x_m)

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from phone_side.lab.sim.motion import pose_at
-from phone_side.lab.sim.oracle import command_at, obstacle_groups
+from phone_side.lab.sim.oracle import command_at, obstacle_groups, span_at
 from phone_side.lab.sim.scenario import load_scenario
 from shared import Command
 
@@ -51,6 +51,18 @@ def test_command_along_zigzag() -> None:
     assert command_at(groups, 3.8) is Command.RIGHT
     assert command_at(groups, 5.0) is Command.LEFT
     assert command_at(groups, 9.5) is Command.MIDDLE
+
+
+def test_span_is_how_far_the_command_holds() -> None:
+    scenario = load_scenario("zigzag")
+    groups, end_m = obstacle_groups(scenario), scenario.hallway.length_m
+    for x_m in (-1.0, 1.0, 3.8, 5.0, 9.5, 12.0):
+        span_m = span_at(groups, x_m, end_m)
+        assert span_m >= 0
+        assert command_at(groups, x_m + max(0.0, span_m - 0.01)) is command_at(groups, x_m)
+        if x_m + span_m < end_m:
+            assert command_at(groups, x_m + span_m + 0.01) is not command_at(groups, x_m)
+    assert span_at(groups, 12.0, end_m) == pytest.approx(end_m - 12.0)  # MIDDLE to the end
 
 
 def test_motion_scripts() -> None:
