@@ -9,6 +9,12 @@ Two ways to drive it: `run()` on the wall clock, or `tick()` called by an evalua
 injected clock (simulation time) and no sleeping. Every freshness judgement (instruction age,
 camera stall, advise and telemetry schedules) uses the injected clock, so both behave alike.
 Nothing on the tick path waits on the network, the advisor, the disk or a log handler.
+
+Advice is aged by distance too (docs/car.md, "Slow advice"): the odometer says how far the car
+drove since each frame's capture, and an instruction stops being used once the car drove past
+where it holds. The policy's class head says when a decision is ahead: there the car asks the
+advisor at the full advise rate and, holding nothing usable, creeps, or stops before the frames
+it waits on would be answered too late to use; elsewhere it asks seldom and drives at speed.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from phone_side.car.actuators import Actuator
 from phone_side.car.advisor_link import FrameJob
 from phone_side.car.cameras import Camera, CameraFrame
 from phone_side.car.instruction_cache import Held, InstructionCache
+from phone_side.car.odometry import DeadReckoning, Odometer
 from phone_side.car.rate import RateKeeper, RateMeter
 from phone_side.car.settings import DriveSettings
 from phone_side.car.watchdog import HangGuard, Watchdog
@@ -88,6 +95,7 @@ class Inputs:
     frame: CameraFrame | None
     held: Held | None
     instruction_age_s: float | None  # of `held` at now_ns; None when nothing is held
+    odometer_m: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +105,7 @@ class Decision:
     throttle: float
     command: Command | None  # the row of V the policy used; None when stopped
     stop_reasons: tuple[str, ...] = ()
+    decision_ahead: bool = False  # the policy's class head sees a LEFT / RIGHT decision
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,6 +123,22 @@ class TickReport:
     times: TickTimes
 
 
+def decision_ahead(action: Action, threshold: float) -> bool:
+    """The class head gives LEFT + RIGHT at least `threshold` (a policy without one: never)."""
+    probs = getattr(action, "probs", None)
+    return probs is not None and probs[0] + probs[2] >= threshold
+
+
+def hold_lane(action: Action) -> tuple[float, float, Command]:
+    """Waiting for advice before a decision, the car keeps to its lane (the MIDDLE row of V)
+    rather than commit to the side its own class head guesses: the advice may say the other."""
+    values = getattr(action, "values", None)
+    if values is None:
+        return action.steering, action.throttle, action.command
+    steering, throttle = values[Command.MIDDLE.row]
+    return steering, throttle, Command.MIDDLE
+
+
 def apply_limits(
     steering: float,
     throttle: float,
@@ -121,15 +146,17 @@ def apply_limits(
     mode: Mode,
     settings: DriveSettings,
     age_s: float | None = None,
+    waiting: bool = False,
 ) -> tuple[float, float]:
-    """Safety limits: clamp both, scale throttle without fresh advice or by the advice's age
-    (`age_s`, when advised), cap it, zero when stopped."""
+    """Safety limits: clamp both, scale throttle without usable advice (by the wait scale when
+    `waiting`: a decision is ahead) or by the advice's age (`age_s`, when advised), cap it,
+    zero when stopped."""
     if mode is Mode.STOPPED:
         return 0.0, 0.0
     steering = min(1.0, max(-1.0, steering))
     throttle = min(1.0, max(0.0, throttle))
     if mode is Mode.FALLBACK:
-        throttle *= settings.fallback_throttle_scale
+        throttle *= settings.wait_throttle_scale if waiting else settings.fallback_throttle_scale
     full_speed_age_s = settings.full_speed_age_s
     if (
         mode is Mode.ADVISED
@@ -156,6 +183,7 @@ class ControlLoop:
         clock: Clock,
         link: Link | None = None,
         recorder: FrameSink | None = None,
+        odometer: Odometer | None = None,
         stepped: bool = False,
     ) -> None:
         self.settings = settings
@@ -172,10 +200,12 @@ class ControlLoop:
         self.clock = clock
         self.link = link
         self.recorder = recorder
+        self.odometer = odometer or DeadReckoning(settings.full_throttle_speed_mps)
         self._split_policy = policy if isinstance(policy, SplitPolicy) else None
         self.cache = InstructionCache(
-            vehicle, clock, max_age_s=settings.max_age_s, max_send_hz=settings.rate_hz
-        )
+            vehicle, clock, max_age_s=settings.max_age_s, reach_m=settings.advice_reach_m,
+            max_send_hz=settings.rate_hz,
+        )  # fmt: skip
         self.watchdog = Watchdog(
             max_missed_deadlines=settings.missed_deadlines_limit(stepped=stepped),
             camera_stall_s=settings.camera_stall_s,
@@ -183,8 +213,9 @@ class ControlLoop:
         self.rate = RateMeter(window=round(settings.rate_hz))
         self._tick_ns = round(1e9 / settings.rate_hz)
         self._advise_ns = round(1e9 / settings.advise_hz) if settings.advise_hz > 0 else 0
+        self._idle_advise_ns = max(self._advise_ns, round(1e9 / settings.idle_advise_hz))
         self._telemetry_ns = round(1e9 / settings.telemetry_hz)
-        self._next_advise_ns = 0
+        self._last_advised_ns: int | None = None  # when the last frame went to the advisor
         self._next_telemetry_ns = 0
         self._seq = 0
         self._last_sent_index = -1
@@ -215,9 +246,13 @@ class ControlLoop:
                 self._handle_control(payload)
         frame = self.camera.latest()
         now_ns = self.clock.now_ns()  # after the frame, so no frame is newer than now
-        held = self.cache.current()
+        # The frame was taken within a tick: at the car's 1 m/s, at most 3 cm before this.
+        odometer_m = self.odometer.distance_m()
+        held = self.cache.current(odometer_m)
         age_s = None if held is None else held.age_ns(now_ns) / 1e9
-        return Inputs(now_ns=now_ns, frame=frame, held=held, instruction_age_s=age_s)
+        return Inputs(
+            now_ns=now_ns, frame=frame, held=held, instruction_age_s=age_s, odometer_m=odometer_m
+        )
 
     def _handle_control(self, payload: bytes) -> None:
         try:
@@ -253,19 +288,39 @@ class ControlLoop:
             action = self.policy.act(frame.image_rgb, instruction)
         t_policy_ns = time.perf_counter_ns()
         mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
+        ahead = decision_ahead(action, self.settings.decision_threshold)
+        # Waiting is for advice that can come: a car without an advisor drives on its own head.
+        waiting = ahead and mode is Mode.FALLBACK and self.link is not None and self._advise_ns > 0
+        steering, throttle, command = (
+            hold_lane(action) if waiting else (action.steering, action.throttle, action.command)
+        )
         steering, throttle = apply_limits(
-            action.steering,
-            action.throttle,
+            steering,
+            throttle,
             mode=mode,
             settings=self.settings,
             age_s=inputs.instruction_age_s,
+            waiting=waiting,
         )
-        decision = Decision(mode, steering, throttle, action.command)
+        if waiting:
+            throttle = min(throttle, self._waiting_throttle())
+        decision = Decision(mode, steering, throttle, command, decision_ahead=ahead)
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
+
+    def _waiting_throttle(self) -> float:
+        """The most throttle while waiting for advice: slow enough that a frame taken now is
+        still within the reach when its answer comes (slower the slower the advisor, down to
+        a stop)."""
+        latency_ns = self.cache.answer_latency_ns
+        if not latency_ns:
+            return 1.0
+        speed_mps = self.settings.advice_reach_m / (latency_ns / 1e9)
+        return min(1.0, speed_mps / self.settings.full_throttle_speed_mps)
 
     # -- write --------------------------------------------------------------------------------
     def publish(self, inputs: Inputs, decision: Decision) -> None:
         self.actuator.apply(decision.steering, decision.throttle)
+        self.odometer.on_command(decision.throttle, inputs.now_ns)
         self._log_mode(decision)
         frame = inputs.frame
         if (
@@ -277,21 +332,32 @@ class ControlLoop:
             self.recorder.offer(frame, decision.steering, decision.throttle)
         if self.link is None:
             return
-        if frame is not None and self._advise_due(inputs.now_ns, frame):
-            self._offer_frame(inputs.now_ns, frame)
+        if frame is not None and self._advise_due(inputs.now_ns, frame, decision.decision_ahead):
+            self._offer_frame(inputs, frame)
         if inputs.now_ns >= self._next_telemetry_ns:
             self._next_telemetry_ns = inputs.now_ns + self._telemetry_ns - self._tick_ns // 2
             self.link.offer_telemetry(self._telemetry(inputs, decision))
 
-    def _advise_due(self, now_ns: int, frame: CameraFrame) -> bool:
+    def _advise_due(self, now_ns: int, frame: CameraFrame, ahead: bool) -> bool:
+        """A frame may go now: where no decision is ahead the advisor is asked seldom, since
+        nothing there needs it; where one is, the frames in flight are spread over the time an
+        answer takes, so answers keep coming instead of in bursts (both periods half a tick
+        early, so a period that is a whole number of ticks is kept)."""
+        period_ns = self._idle_advise_ns
+        if ahead:
+            latency_ns = self.cache.answer_latency_ns or 0.0
+            period_ns = max(self._advise_ns, round(latency_ns / self.settings.inflight))
         return (
             self._advise_ns > 0
-            and now_ns >= self._next_advise_ns
+            and (
+                self._last_advised_ns is None
+                or now_ns >= self._last_advised_ns + period_ns - self._tick_ns // 2
+            )
             and frame.index != self._last_sent_index
             and self.cache.unanswered() < self.settings.inflight
         )
 
-    def _offer_frame(self, now_ns: int, frame: CameraFrame) -> None:
+    def _offer_frame(self, inputs: Inputs, frame: CameraFrame) -> None:
         assert self.link is not None
         job = FrameJob(
             self._seq + 1, frame.t_capture_ns, frame.image_rgb, frame.meta, self._camera_geometry
@@ -300,10 +366,9 @@ class ControlLoop:
             self.publisher_busy += 1  # the previous frame is still being encoded or sent
             return
         self._seq += 1
-        self.cache.note_sent(job.seq, job.t_capture_ns)
+        self.cache.note_sent(job.seq, job.t_capture_ns, inputs.odometer_m)
         self._last_sent_index = frame.index
-        # Half a tick early, so an advise period that is a whole number of ticks is kept.
-        self._next_advise_ns = now_ns + self._advise_ns - self._tick_ns // 2
+        self._last_advised_ns = inputs.now_ns
         self.frames_offered += 1
 
     def _telemetry(self, inputs: Inputs, decision: Decision) -> Telemetry:

@@ -254,6 +254,7 @@ def open_car(
         clock=clock,
         link=link,
         recorder=recorder,
+        odometer=platform.odometer,
         stepped=platform.stepped,
     )
     return loop, platform, recorder

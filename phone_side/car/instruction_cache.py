@@ -11,6 +11,9 @@ Rules (design brief section 3, docs/protocol.md):
 - reject everything else and count it by reason (wrong_vehicle, unknown_frame, older_frame,
   malformed);
 - age = clock now - t_capture_ns; an instruction older than max_age is never used;
+- distance: an instruction holds for the metres its answer says (`valid_for_m`: the obstacles
+  it is about are passed by then), or the car's own reach when it does not say, counted on the
+  car's odometer from its frame's capture; past that it is never used, however fresh;
 - a nil command refreshes advisor liveness and changes no command.
 
 The cache is single-threaded: the control loop offers payloads it drained from the link. It
@@ -32,18 +35,26 @@ log = logging.getLogger(__name__)
 REJECT_REASONS = ("wrong_vehicle", "unknown_frame", "late", "older_frame", "malformed")
 # The car sends at most one frame per control tick; memory for a window at this rate.
 MAX_SEND_HZ = 100.0
+LATENCY_SMOOTHING = 0.2  # weight of the newest answer's latency in the running estimate
 
 
 @dataclass(frozen=True, slots=True)
 class Held:
-    """The instruction in use: its command and the frame it answers."""
+    """The instruction in use: its command, the frame it answers, where that frame was taken
+    (odometer reading) and how far past there the command holds."""
 
     command: Command
     frame_seq: int
     t_capture_ns: int
+    odometer_m: float = 0.0
+    reach_m: float = math.inf
 
     def age_ns(self, now_ns: int) -> int:
         return now_ns - self.t_capture_ns
+
+    def left_m(self, odometer_m: float) -> float:
+        """Metres the command still holds for, at odometer reading `odometer_m`."""
+        return self.reach_m - (odometer_m - self.odometer_m)
 
 
 class SentFrames:
@@ -64,12 +75,14 @@ class SentFrames:
             raise ValueError("max_send_hz must be > 0")
         self.window_ns = window_ns
         self._answered: collections.OrderedDict[tuple[int, int], bool] = collections.OrderedDict()
+        self._odometer_m: dict[tuple[int, int], float] = {}  # where each frame was taken
         self._max_frames = math.ceil(window_ns / 1e9 * max_send_hz) + 1
         self._first: tuple[int, int] | None = None
         self._newest_forgotten: tuple[int, int] | None = None
 
-    def note_sent(self, seq: int, t_capture_ns: int) -> None:
+    def note_sent(self, seq: int, t_capture_ns: int, odometer_m: float = 0.0) -> None:
         self._answered[(seq, t_capture_ns)] = False
+        self._odometer_m[(seq, t_capture_ns)] = odometer_m
         if self._first is None:
             self._first = (seq, t_capture_ns)
         while len(self._answered) > self._max_frames:
@@ -89,6 +102,11 @@ class SentFrames:
 
     def _forget(self) -> None:
         self._newest_forgotten, _ = self._answered.popitem(last=False)
+        del self._odometer_m[self._newest_forgotten]
+
+    def odometer_at(self, seq: int, t_capture_ns: int) -> float:
+        """The odometer reading when a known frame was taken."""
+        return self._odometer_m[(seq, t_capture_ns)]
 
     def knows(self, seq: int, t_capture_ns: int) -> bool:
         return (seq, t_capture_ns) in self._answered
@@ -126,13 +144,17 @@ class InstructionCache:
         clock: Clock,
         *,
         max_age_s: float,
+        reach_m: float = math.inf,
         max_send_hz: float = MAX_SEND_HZ,
     ) -> None:
         if max_age_s <= 0:
             raise ValueError("max_age_s must be > 0")
+        if not reach_m > 0:
+            raise ValueError("reach_m must be > 0")
         self.vehicle = vehicle
         self.clock = clock
         self.max_age_ns = round(max_age_s * 1e9)
+        self.reach_m = reach_m  # for answers that do not say how far they hold
         self.max_send_hz = max_send_hz
         # Remember sent frames for as long as an answer to them could still be used.
         self.sent = SentFrames(self.max_age_ns, max_send_hz)
@@ -141,6 +163,8 @@ class InstructionCache:
         )
         self.accepted = 0
         self.last_answer_ns: int | None = None  # car clock when the advisor last answered
+        # how long answers take (capture to arrival, smoothed), to spread frames in flight
+        self.answer_latency_ns: float | None = None
         self._held: Held | None = None
         self._logged_causes: set[str] = set()
 
@@ -150,9 +174,10 @@ class InstructionCache:
         self._held = None
         self.sent.forget_all()
 
-    def note_sent(self, seq: int, t_capture_ns: int) -> None:
-        """Record a frame handed to the link, before it can possibly be answered."""
-        self.sent.note_sent(seq, t_capture_ns)
+    def note_sent(self, seq: int, t_capture_ns: int, odometer_m: float = 0.0) -> None:
+        """Record a frame handed to the link, before it can possibly be answered, with the
+        odometer reading where it was taken."""
+        self.sent.note_sent(seq, t_capture_ns, odometer_m)
 
     def offer_payload(self, payload: bytes) -> bool:
         """Decode and offer one payload from the instruction key; True if accepted."""
@@ -177,19 +202,35 @@ class InstructionCache:
         # and those of the older frames still waiting (a server may drop superseded frames).
         self.sent.mark_answered(seq)
         self.last_answer_ns = now_ns
+        latency_ns = now_ns - t_capture_ns
+        smoothed = self.answer_latency_ns
+        self.answer_latency_ns = (
+            latency_ns
+            if smoothed is None
+            else smoothed + LATENCY_SMOOTHING * (latency_ns - smoothed)
+        )
         if self._held is not None and instruction.frame_seq <= self._held.frame_seq:
             return self._reject(
                 "older_frame", "instruction answers a frame older than the one in use"
             )
         self.accepted += 1
         if instruction.command is not None:
-            self._held = Held(instruction.command, instruction.frame_seq, instruction.t_capture_ns)
+            reach_m = instruction.valid_for_m
+            self._held = Held(
+                instruction.command, seq, t_capture_ns, self.sent.odometer_at(seq, t_capture_ns),
+                self.reach_m if reach_m is None else reach_m,
+            )  # fmt: skip
         return True
 
-    def current(self) -> Held | None:
-        """The instruction in use now, or None when there is none or it is older than max age."""
+    def current(self, odometer_m: float = 0.0) -> Held | None:
+        """The instruction in use at odometer reading `odometer_m`, or None when there is none,
+        it is older than max age, or the car drove past where it holds."""
         held = self._held
-        if held is None or held.age_ns(self.clock.now_ns()) > self.max_age_ns:
+        if (
+            held is None
+            or held.age_ns(self.clock.now_ns()) > self.max_age_ns
+            or held.left_m(odometer_m) < 0
+        ):
             return None
         return held
 

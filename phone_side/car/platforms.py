@@ -15,6 +15,7 @@ from typing import Protocol
 
 from phone_side.car.actuators import Actuator, DryRunActuator
 from phone_side.car.cameras import Camera, OpenCVCamera
+from phone_side.car.odometry import Odometer, WheelOdometry
 from phone_side.car.openbot import BODIES, OpenBotActuator, open_serial
 from shared import Clock
 
@@ -56,6 +57,7 @@ class Platform:
     camera_profile: str  # for recorded routes
     episodes: Episodes | None = None
     stepped: bool = False
+    odometer: Odometer | None = None  # None: the loop reckons distance from its commands
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def close(self) -> None:
@@ -89,6 +91,11 @@ def add_platform_args(
         "--body", choices=BODIES, default="rc", help="OpenBot body mapping (docs/car.md)"
     )
     group.add_argument(
+        "--wheel-diameter", type=float, metavar="M",
+        help="OpenBot with wheel encoders: the wheels' diameter in metres, for odometry from "
+        "the board's wheel readings (default: dead reckoning from the commands)",
+    )  # fmt: skip
+    group.add_argument(
         "--camera-profile", default="iphone",
         help="camera profile name recorded with routes from a real camera",
     )  # fmt: skip
@@ -104,17 +111,24 @@ def build_platform(args: argparse.Namespace, clock: Clock, rate_hz: float) -> Pl
     if kind is not None:
         return kind.open(args, clock, rate_hz)
     camera = OpenCVCamera(args.camera, clock)
+    odometer: Odometer | None = None
     try:
         if args.platform == "openbot":
             # The heartbeat stops when the loop has applied nothing for three periods.
-            actuator: Actuator = OpenBotActuator(
+            board = OpenBotActuator(
                 open_serial(args.serial), body=args.body, live_within_s=max(0.1, 3.0 / rate_hz)
             )
+            actuator: Actuator = board
+            if args.wheel_diameter is not None:
+                odometer = WheelOdometry(
+                    lambda: board.board.wheel_rpm, args.wheel_diameter, clock.now_ns
+                )
         else:
             actuator = DryRunActuator(rate_hz)
     except BaseException:
         camera.close()
         raise
     return Platform(
-        args.platform, camera, actuator, args.camera_profile, closers=[actuator.close, camera.close]
-    )
+        args.platform, camera, actuator, args.camera_profile, odometer=odometer,
+        closers=[actuator.close, camera.close],
+    )  # fmt: skip

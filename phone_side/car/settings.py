@@ -25,13 +25,36 @@ class DriveSettings:
     threads: int = setting(1, "CPU threads for the policy")
     rate_hz: float = setting(30.0, "control rate", unit="Hz", flag="--rate")
     telemetry_hz: float = setting(5.0, "telemetry rate", unit="Hz")
-    advise_hz: float = setting(10.0, "most frames a second to the advisor; 0: none", unit="Hz")
-    inflight: int = setting(1, "most unanswered frames at once", metavar="K")
-    max_age_s: float = setting(2.0, "an instruction older than this is never used", unit="s")
+    advise_hz: float = setting(
+        10.0, "most frames a second to the advisor while a decision is ahead; 0: none", unit="Hz"
+    )
+    idle_advise_hz: float = setting(
+        1.0, "most frames a second to the advisor while no decision is ahead", unit="Hz"
+    )
+    inflight: int = setting(20, "most unanswered frames at once", metavar="K")
+    max_age_s: float = setting(12.0, "an instruction older than this is never used", unit="s")
+    advice_reach_m: float = setting(
+        2.0, "an instruction that does not say how far it holds is used for this far past its "
+        "frame; waiting for advice, the car drives no farther than this in one answer's time",
+        unit="m", flag="--advice-reach",
+    )  # fmt: skip
+    decision_threshold: float = setting(
+        0.5, "a decision is ahead when the policy's class head gives LEFT + RIGHT this much",
+        metavar="P",
+    )  # fmt: skip
+    wait_throttle_scale: float = setting(
+        0.25, "throttle factor while a decision is ahead and no usable instruction is held",
+        metavar="F",
+    )  # fmt: skip
     jpeg_quality: int = setting(80, "JPEG quality of the frames to the advisor", metavar="Q")
     fallback_throttle_scale: float = setting(
-        1.0, "throttle factor while no fresh instruction is held", metavar="F"
-    )
+        1.0, "throttle factor while no decision is ahead and no usable instruction is held",
+        metavar="F",
+    )  # fmt: skip
+    full_throttle_speed_mps: float = setting(
+        1.0, "dead reckoning: the car's speed at full throttle, where the platform has no "
+        "odometer (calibrate it on the high side)", unit="m/s", flag="--full-throttle-speed",
+    )  # fmt: skip
     max_throttle: float = setting(1.0, "throttle cap", metavar="T")
     full_speed_age_s: float | None = setting(
         None, "advised by an instruction older than this, throttle x this / age", unit="s",
@@ -60,6 +83,14 @@ class DriveSettings:
             raise ValueError("--rate and --telemetry-hz must be > 0")
         if self.advise_hz < 0:
             raise ValueError("--advise-hz must be >= 0")
+        if not self.idle_advise_hz > 0:
+            raise ValueError("--idle-advise-hz must be > 0")
+        if not self.advice_reach_m > 0 or not self.full_throttle_speed_mps > 0:
+            raise ValueError("--advice-reach and --full-throttle-speed must be > 0")
+        if not 0.0 < self.decision_threshold <= 1.0:
+            raise ValueError("--decision-threshold must be in (0, 1]")
+        if not 0.0 <= self.wait_throttle_scale <= 1.0:
+            raise ValueError("--wait-throttle-scale must be in [0, 1]")
         if self.inflight < 1:
             raise ValueError("--inflight must be >= 1")
         if not 0.02 <= self.camera_height_m <= 3.0 or not -60 <= self.camera_pitch_deg <= 30:

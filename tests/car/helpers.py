@@ -21,12 +21,14 @@ def instruction_for(
     t_capture_ns: int,
     command: Command | None = Command.LEFT,
     vehicle: str = VEHICLE,
+    valid_for_m: float | None = None,
 ) -> Instruction:
     return Instruction(
         vehicle=vehicle,
         frame_seq=seq,
         t_capture_ns=t_capture_ns,
         command=command,
+        valid_for_m=valid_for_m,
         backend="test",
         model="test",
         server="test-server",
@@ -40,21 +42,33 @@ class FakeAction:
     steering: float
     throttle: float
     command: Command
+    probs: tuple[float, float, float] | None = None  # a class head, where the fake has one
+    values: tuple[tuple[float, float], ...] | None = None  # V's rows, with the class head
 
 
 class FakePolicy:
     """Steers by the instruction's row (LEFT -steer, MIDDLE 0, RIGHT +steer) at a fixed
-    throttle; its own class head always says MIDDLE; records every instruction it was given."""
+    throttle; its own choice is always MIDDLE; records every instruction it was given.
+    `probs`: what its class head says (LEFT, MIDDLE, RIGHT); None: it has none."""
 
-    def __init__(self, steer: float = 0.5, throttle: float = 0.8) -> None:
+    def __init__(
+        self,
+        steer: float = 0.5,
+        throttle: float = 0.8,
+        probs: tuple[float, float, float] | None = None,
+    ) -> None:
         self.steering = {Command.LEFT: -steer, Command.MIDDLE: 0.0, Command.RIGHT: steer}
         self.throttle = throttle
+        self.probs = probs
         self.calls: list[Command | None] = []
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None) -> FakeAction:
         self.calls.append(instruction)
         command = instruction or Command.MIDDLE
-        return FakeAction(self.steering[command], self.throttle, command)
+        values = None
+        if self.probs is not None:
+            values = tuple((self.steering[c], self.throttle) for c in Command)
+        return FakeAction(self.steering[command], self.throttle, command, self.probs, values)
 
 
 class FakeCamera:
@@ -121,8 +135,14 @@ class FakeLink:
         out, self.controls = self.controls, []
         return out
 
-    def answer(self, job: FrameJob, command: Command | None = Command.LEFT) -> None:
-        self.instructions.append(encode(instruction_for(job.seq, job.t_capture_ns, command)))
+    def answer(
+        self,
+        job: FrameJob,
+        command: Command | None = Command.LEFT,
+        valid_for_m: float | None = None,
+    ) -> None:
+        instruction = instruction_for(job.seq, job.t_capture_ns, command, valid_for_m=valid_for_m)
+        self.instructions.append(encode(instruction))
 
 
 @dataclass
@@ -161,6 +181,11 @@ class FakeSim:
         t_s = self.steps / 30
         outcome = FakeOutcome("success", "goal line reached", t_s) if done else None
         return FakeStep(np.full((160, 320, 3), self.steps, np.uint8), t_s, done, outcome)
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """Straight down the hallway, 2 cm a step."""
+        return (0.02 * self.steps, 0.0, 0.0)
 
     def frame_meta(self) -> dict[str, object]:
         return {"scenario": "fake", "x_m": 0.5, "steps": self.steps}

@@ -23,11 +23,11 @@ TICK_S = 1 / 30
 
 
 class Rig:
-    def __init__(self, **config: Any) -> None:
+    def __init__(self, probs: tuple[float, float, float] | None = None, **config: Any) -> None:
         self.clock = ManualClock(1_000_000_000)
         self.camera = FakeCamera(self.clock)
         self.actuator = RecordingActuator()
-        self.policy = FakePolicy()
+        self.policy = FakePolicy(probs=probs)
         self.link = FakeLink()
         self.loop = ControlLoop(
             DriveSettings(**config),
@@ -79,12 +79,12 @@ def test_the_loop_slows_down_as_the_advice_it_holds_ages() -> None:
 
 
 def test_advise_rate_and_inflight_limits() -> None:
-    rig = Rig(advise_hz=10.0, inflight=1, max_age_s=0.5)
+    rig = Rig(advise_hz=10.0, idle_advise_hz=10.0, inflight=1, max_age_s=0.5)
     for _ in range(30):  # one second, nobody answers
         rig.tick()
     # One frame in flight; once it is older than max age it stops counting, so another goes.
     assert 2 <= len(rig.link.frames) <= 3
-    rig = Rig(advise_hz=10.0, inflight=2, max_age_s=2.0)
+    rig = Rig(advise_hz=10.0, idle_advise_hz=10.0, inflight=2, max_age_s=2.0)
     answered = 0
     for _ in range(30):
         rig.tick()
@@ -202,3 +202,72 @@ def test_frames_carry_the_camera_geometry_of_the_policys_profile() -> None:
     assert job.camera == {"hfov_deg": 101.0, "height_m": 0.21, "pitch_deg": -9.0}
     wire = decode(encode(frame_message(VEHICLE, job, 80)))
     assert isinstance(wire, Frame) and wire.camera == job.camera
+
+
+DECISION = (0.5, 0.1, 0.4)  # the class head sees an obstacle: LEFT or RIGHT
+NO_DECISION = (0.05, 0.9, 0.05)
+
+
+def test_a_decision_ahead_without_usable_advice_slows_the_car() -> None:
+    rig = Rig(DECISION, wait_throttle_scale=0.25, fallback_throttle_scale=1.0)
+    rig.policy.steering[Command.MIDDLE] = 0.1
+    report = rig.tick()
+    assert report.decision.decision_ahead and report.decision.mode is Mode.FALLBACK
+    assert report.decision.throttle == pytest.approx(0.2)  # 0.8 x 0.25
+    # it keeps to its lane (V's MIDDLE row) rather than commit to a side unadvised
+    assert report.decision.command is Command.MIDDLE and report.decision.steering == 0.1
+    rig.link.answer(rig.link.frames[0], Command.RIGHT)
+    report = rig.tick()
+    assert report.decision.throttle == pytest.approx(0.8), "advised: full speed"
+    assert report.decision.command is Command.RIGHT and report.decision.steering == 0.5
+    rig = Rig(NO_DECISION, wait_throttle_scale=0.25)
+    report = rig.tick()
+    assert not report.decision.decision_ahead
+    assert report.decision.throttle == pytest.approx(0.8), "nothing to decide: full speed"
+    rig = Rig(DECISION, wait_throttle_scale=0.25, advise_hz=0.0)
+    report = rig.tick()
+    assert report.decision.decision_ahead
+    assert report.decision.throttle == pytest.approx(0.8), "no advisor to wait for"
+
+
+def test_waiting_on_a_slow_advisor_drives_no_farther_than_the_reach_per_answer() -> None:
+    rig = Rig(DECISION, wait_throttle_scale=1.0, advice_reach_m=2.0, full_throttle_speed_mps=1.0)
+    rig.tick()
+    rig.clock.advance_s(8.0)  # the first answer takes 8 s
+    rig.link.answer(rig.link.frames[0], Command.RIGHT, valid_for_m=0.0)
+    rig.tick()
+    report = rig.tick()  # the answer is passed already: waiting for the next
+    assert report.decision.mode is Mode.FALLBACK
+    assert report.decision.throttle == pytest.approx(0.25, rel=0.01)  # 2 m per 8 s at 1 m/s
+
+
+def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
+    rig = Rig(DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0)  # dead reckoning
+    rig.tick()
+    rig.link.answer(rig.link.frames[0], Command.RIGHT, valid_for_m=0.5)
+    modes = [rig.tick().decision.mode for _ in range(30)]  # 1 s at 0.8 m/s
+    assert modes[0] is Mode.ADVISED
+    assert modes[-1] is Mode.FALLBACK, "0.8 m driven: the 0.5 m answer no longer holds"
+    assert 0.5 < rig.loop.odometer.distance_m() < 0.8  # then it waited, slower
+
+
+def test_the_advisor_is_asked_seldom_where_no_decision_is_ahead() -> None:
+    sent = {}
+    for name, probs in (("decision", DECISION), ("none", NO_DECISION)):
+        rig = Rig(probs, advise_hz=10.0, idle_advise_hz=1.0, inflight=50)
+        for _ in range(60):  # two seconds
+            rig.tick()
+        sent[name] = len(rig.link.frames)
+    assert 19 <= sent["decision"] <= 21
+    assert 2 <= sent["none"] <= 3
+
+
+def test_frames_in_flight_are_spread_over_the_answer_time() -> None:
+    rig = Rig(DECISION, advise_hz=10.0, inflight=4, max_age_s=30.0)
+    rig.tick()
+    rig.clock.advance_s(2.0)
+    rig.link.answer(rig.link.frames[0], None)  # answers take 2 s: 4 in flight, one per 0.5 s
+    before = len(rig.link.frames)
+    for _ in range(60):
+        rig.tick()
+    assert 3 <= len(rig.link.frames) - before <= 5

@@ -121,7 +121,8 @@ class Car:
 
 @pytest.fixture
 def car(loopback: Loopback) -> Iterator[Car]:
-    car = Car(loopback, max_age_s=1.0)
+    # The fake policy sees no decision ahead: ask at one rate, one frame in flight.
+    car = Car(loopback, max_age_s=1.0, inflight=1, idle_advise_hz=10.0)
     try:
         yield car
     finally:

@@ -31,6 +31,35 @@ def test_accepts_an_answer_to_a_sent_frame() -> None:
     assert held.age_ns(clock.now_ns()) == 100 * MS
 
 
+def test_advice_holds_for_the_distance_it_says_then_for_the_cars_reach() -> None:
+    clock = ManualClock(10 * MS)
+    cache = InstructionCache(VEHICLE, clock, max_age_s=30.0, reach_m=2.0)
+    cache.note_sent(1, 10 * MS, odometer_m=5.0)
+    clock.advance_ns(8000 * MS)  # a slow advisor: 8 s, while the car waited 0.5 m short
+    assert cache.offer(instruction_for(1, 10 * MS, Command.RIGHT, valid_for_m=3.0))
+    assert cache.current(odometer_m=5.5) is not None, "the car has not passed the obstacles"
+    held = cache.current(odometer_m=7.9)
+    assert held is not None and held.left_m(7.9) == pytest.approx(0.1)
+    assert cache.current(odometer_m=8.1) is None, "past where the answer holds, however fresh"
+    cache.note_sent(2, 20 * MS, odometer_m=8.0)  # an answer that does not say: the car's reach
+    assert cache.offer(instruction_for(2, 20 * MS, Command.LEFT))
+    assert cache.current(odometer_m=9.9) is not None
+    assert cache.current(odometer_m=10.1) is None
+    clock.advance_ns(30_000 * MS)  # and time still ages it, standing still
+    assert cache.current(odometer_m=8.0) is None
+
+
+def test_answer_latency_is_estimated_from_the_answers() -> None:
+    clock = ManualClock()
+    cache = make_cache(clock)
+    assert cache.answer_latency_ns is None
+    for seq in (1, 2):
+        cache.note_sent(seq, clock.now_ns())
+        clock.advance_ns(500 * MS)
+        cache.offer(instruction_for(seq, clock.now_ns() - 500 * MS, None))
+    assert cache.answer_latency_ns == pytest.approx(500 * MS)
+
+
 @pytest.mark.parametrize(
     ("instruction", "reason"),
     [

@@ -131,7 +131,7 @@ def _drive(
         loop = ControlLoop(
             settings, vehicle="demo-car",
             camera=platform.camera, actuator=platform.actuator, policy=policy,
-            clock=clock, link=link, stepped=True,
+            clock=clock, link=link, odometer=platform.odometer, stepped=True,
         )  # fmt: skip
         platform.reset(args.seed)
         recording = Recording()

@@ -80,6 +80,7 @@ class Driver:
             policy=policy,
             clock=self.clock,
             link=self.link,
+            odometer=self.platform.odometer,
             stepped=True,
         )
 

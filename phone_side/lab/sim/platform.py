@@ -2,13 +2,15 @@
 
 The adapter steps the simulation when the actuator is applied (one control period of
 simulation time per tick) and its camera returns the newest rendered image, stamped on the
-car's clock, with the simulator's ground truth as frame metadata. `SIM` hands it to the car's
-`drive` and `record` as the `sim` platform kind.
+car's clock, with the simulator's ground truth as frame metadata; its odometer is the path the
+simulated car drove (what wheel odometry would measure, without its error). `SIM` hands it to
+the car's `drive` and `record` as the `sim` platform kind.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -28,6 +30,8 @@ class Simulator(Protocol):
     def step(self, steering: float, throttle: float) -> Any: ...
     def frame_meta(self) -> dict[str, Any]: ...
     def close(self) -> None: ...
+    @property
+    def pose(self) -> tuple[float, float, float]: ...
 
 
 class SimPlatform:
@@ -38,6 +42,7 @@ class SimPlatform:
         self.clock = clock
         self.camera = _SimCamera()
         self.actuator = _SimActuator(self)
+        self.odometer = PathOdometer()
         self.done = False
         self.outcome: Outcome | None = None  # once an episode ended
         self.steps = 0
@@ -46,6 +51,7 @@ class SimPlatform:
         """Start an episode; the first image is the camera's newest frame."""
         self.done, self.outcome, self.steps = False, None, 0
         self._show(self.sim.reset(seed))
+        self.odometer.moved_to(self.sim.pose, teleported=True)
 
     def close(self) -> None:
         self.sim.close()
@@ -59,7 +65,7 @@ class SimPlatform:
     def as_platform(self) -> Platform:
         return Platform(
             "sim", self.camera, self.actuator, "sim", episodes=self, stepped=True,
-            closers=[self.close],
+            odometer=self.odometer, closers=[self.close],
         )  # fmt: skip
 
     def drive(self, steering: float, throttle: float) -> None:
@@ -67,12 +73,33 @@ class SimPlatform:
             return
         result = self.sim.step(steering, throttle)
         self.steps += 1
+        self.odometer.moved_to(self.sim.pose)
         self._show(result.image)
         if result.done:
             self.done, self.outcome = True, result.outcome
 
     def _show(self, image_rgb: np.ndarray) -> None:
         self.camera.put(image_rgb, self.clock.now_ns(), self.sim.frame_meta())
+
+
+class PathOdometer:
+    """The path length the simulated car drove, summed over its steps."""
+
+    def __init__(self) -> None:
+        self._distance_m = 0.0
+        self._at: tuple[float, float] | None = None
+
+    def moved_to(self, pose: tuple[float, float, float], *, teleported: bool = False) -> None:
+        """The car is at `pose` now; `teleported` (a new episode) adds no distance."""
+        if self._at is not None and not teleported:
+            self._distance_m += math.hypot(pose[0] - self._at[0], pose[1] - self._at[1])
+        self._at = (pose[0], pose[1])
+
+    def distance_m(self) -> float:
+        return self._distance_m
+
+    def on_command(self, throttle: float, now_ns: int) -> None:
+        """The simulator's motion is measured; commands tell it nothing."""
 
 
 class _SimCamera:

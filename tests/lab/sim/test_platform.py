@@ -7,7 +7,7 @@ import pytest
 
 from phone_side.car.control_loop import ControlLoop
 from phone_side.car.settings import DriveSettings
-from phone_side.lab.sim.platform import SimPlatform
+from phone_side.lab.sim.platform import PathOdometer, SimPlatform
 from shared import Frame, ManualClock, Mode
 from tests.car.helpers import VEHICLE, FakeLink, FakePolicy, FakeSim
 
@@ -86,3 +86,12 @@ def test_real_simulator_adapter(scenario: str) -> None:
               image=b"jpeg", meta=frame.meta)  # fmt: skip
     finally:
         platform.close()
+
+
+def test_the_simulators_path_counts_no_teleport() -> None:
+    odometer = PathOdometer()
+    odometer.moved_to((0.0, 0.0, 0.0), teleported=True)
+    odometer.moved_to((3.0, 4.0, 0.0))
+    odometer.moved_to((100.0, 0.0, 0.0), teleported=True)  # a new episode
+    odometer.moved_to((101.0, 0.0, 0.0))
+    assert odometer.distance_m() == pytest.approx(6.0)
