@@ -92,7 +92,14 @@ class SimCar:
         self.loop = ControlLoop(
             # As `codriver-car drive --platform sim` has it: simulation time advances per
             # tick, so the deadline stop is off; lateness is measured here instead.
-            DriveSettings(rate_hz=rate_hz, max_age_s=MAX_AGE_S, max_missed_deadlines=0),
+            # The fake policy has no class head: it is asked for advice at one rate.
+            DriveSettings(
+                rate_hz=rate_hz,
+                max_age_s=MAX_AGE_S,
+                max_missed_deadlines=0,
+                idle_advise_hz=DriveSettings().advise_hz,
+                inflight=1,
+            ),
             vehicle=vehicle,
             camera=self.platform.camera,
             actuator=self.platform.actuator,
@@ -294,11 +301,15 @@ class FastCar:
         self.policy = FakePolicy()
         self.loop = ControlLoop(
             DriveSettings(
+                **{  # the fake policy has no class head: one rate, and one frame in flight
+                    "idle_advise_hz": drive.get("advise_hz", DriveSettings().advise_hz),
+                    "inflight": 1,
+                    **drive,
+                },
                 rate_hz=rate_hz,
                 max_age_s=max_age_s,
                 camera_stall_s=camera_stall_s,
                 max_missed_deadlines=0,
-                **drive,
             ),
             vehicle=vehicle,
             camera=self.camera,

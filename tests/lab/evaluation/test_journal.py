@@ -58,4 +58,4 @@ def test_a_batch_is_keyed_by_its_flat_settings_off_their_defaults() -> None:
     assert settings.changed() == {
         "scenario": "zigzag", "advisor": "server", "latency_s": 2.0, "max_age_s": 3.0,
     }  # fmt: skip
-    assert "driving" not in settings.to_json() and settings.to_json()["inflight"] == 1
+    assert "driving" not in settings.to_json() and settings.to_json()["inflight"] == 20

@@ -41,7 +41,7 @@ def test_evaluation_style_ticks_on_simulation_time() -> None:
     platform = SimPlatform(sim, clock)
     link = FakeLink()
     loop = ControlLoop(
-        DriveSettings(advise_hz=10.0, inflight=3),
+        DriveSettings(advise_hz=10.0, idle_advise_hz=10.0, inflight=3),  # no class head
         vehicle=VEHICLE,
         camera=platform.camera,
         actuator=platform.actuator,
