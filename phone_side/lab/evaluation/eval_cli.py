@@ -53,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--split",
         choices=("val", "test"),
         default="test",
-        help="generalization suite: the generated split to run (choose settings on val, "
+        help="generalization and tuning suites: the split to run (choose settings on val, "
         "report test)",
     )
     parser.add_argument("--trials", type=int, default=30, help="trials per setting (30)")

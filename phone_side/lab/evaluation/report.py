@@ -95,9 +95,16 @@ def family_table(pairs: Sequence[tuple[Batch, Summary]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+# Beside the sweep: where the paper's VLMs answered, and the anchor's figure (arXiv 2606.20458).
+PAPER_VLM_LATENCY_S = (5.9, 7.8)
+ANCHOR = (5.0, 0.8, "Slow Brain, Fast Planner: > 80 % at 5 s")
+
+
 def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> None:
+    """Success (95 % CI) and the successes' mean time against latency, one line per series,
+    with the paper's VLM latencies shaded and the anchor's figure marked."""
     plt = _pyplot()
-    figure, axes = plt.subplots(figsize=(6, 4))
+    figure, (success, timing) = plt.subplots(1, 2, figsize=(11, 4))
     for series in sorted({_series(batch) for batch, _ in sweep}):
         points = sorted(
             ((batch.settings.latency_s, summary) for batch, summary in sweep
@@ -106,12 +113,18 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
         )  # fmt: skip
         latencies = [latency for latency, _ in points]
         rates, errors = _rates_and_error_bars([summary for _, summary in points])
-        axes.errorbar(latencies, rates, yerr=errors, marker="o", capsize=3, label=series)
-    axes.set_xlabel("advisor latency (simulation s)")
-    axes.set_ylabel("zigzag success rate (95 % CI)")
-    axes.set_ylim(0, 1.05)
-    axes.grid(alpha=0.3)
-    axes.legend()
+        success.errorbar(latencies, rates, yerr=errors, marker="o", capsize=3, label=series)
+        timed = [(latency, s.mean_time_s) for latency, s in points if s.mean_time_s is not None]
+        timing.plot([t[0] for t in timed], [t[1] for t in timed], marker="o", label=series)
+    for axes in (success, timing):
+        axes.axvspan(*PAPER_VLM_LATENCY_S, color="grey", alpha=0.15, label="the paper's VLMs")
+        axes.set_xlabel("advisor latency (simulation s)")
+        axes.grid(alpha=0.3)
+    success.scatter([ANCHOR[0]], [ANCHOR[1]], marker="v", color="black", label=ANCHOR[2])
+    success.set_ylabel("zigzag success rate (95 % CI)")
+    success.set_ylim(0, 1.05)
+    success.legend(fontsize=7)
+    timing.set_ylabel("mean time to goal of the successes (s)")
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)

@@ -4,7 +4,6 @@ or the generalization suite (generated scenes of a held-out split)."""
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -16,17 +15,19 @@ PAPER_SCENARIOS = ("S010", "zigzag", "S110", "S011", "moving-car", "moving-ped",
 # None: the policy alone; "vision" stands for the advisor under test (eval's --backend)
 PAPER_ADVISORS = (None, "vision", "oracle")
 LATENCIES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
-TUNED_LATENCIES_S = (1.0, 2.0, 4.0, 8.0)
 ERROR_RATES = (0.1, 0.3, 0.5)  # a wrong answer's chance: how right must a VLM be?
 # The generalization suite's scenes: (family, count) of the chosen split, seeds 0..count-1.
 GENERALIZATION_SCENES = (
     ("one", 6), ("two", 5), ("mirror", 5), ("three", 6),
     ("narrow", 5), ("wide", 5), ("dim", 4), ("backlight", 4),
 )  # fmt: skip
-PIPELINE_FRAMES = 20  # the most frames the tuned setting keeps in flight for one car
-# The oldest advice the tuned setting drove on at full speed (2 s latency, 20 frames in flight:
-# age p90 2.10 s); older advice slows the car in proportion, so it goes no farther per answer.
-FULL_SPEED_AGE_S = 2.1
+# The tuning suite: the car's slow-advice settings are chosen on the validation scenes and
+# seeds, and reported on the test ones (zigzag, seeds from --seed); scenes and seeds disjoint.
+VAL_SCENARIOS = ("S011", "S110")
+VAL_SEED0 = 100
+# (wait throttle scale, advice reach m): the candidates for the car's defaults
+WAIT_CANDIDATES = ((0.25, 2.0), (0.25, 1.0), (0.5, 1.0))
+TEST_LATENCIES_S = (0.0, 2.0, 4.0, 8.0)
 
 
 @dataclass(frozen=True)
@@ -43,29 +44,6 @@ def usable_max_age_s(latency_s: float) -> float:
     """The suites' max age at a latency: an answer must be usable on arrival, so at least its
     latency plus a margin (and never below the car's default, 2 s)."""
     return max(DriveSettings().max_age_s, latency_s + 1.0)
-
-
-def pipeline_depth(latency_s: float, advise_hz: float) -> int:
-    """Frames in flight that cover the latency: one per advise period."""
-    return max(1, math.ceil(latency_s * advise_hz - 1e-9))
-
-
-def tuned(settings: TrialSettings, latency_s: float) -> TrialSettings:
-    """The best setting the tuning suite found at 2 s (docs/results.md), for any latency: frames
-    in flight over the whole latency (at most PIPELINE_FRAMES, sending fewer frames a second if
-    need be); while no fresh instruction is held, half throttle, less beyond 2 s latency so the
-    car goes no farther before the first answer than at 2 s; and less throttle the older the
-    advice beyond FULL_SPEED_AGE_S."""
-    if latency_s <= 0:
-        raise ValueError("the tuned setting is for a latency > 0")
-    advise_hz = min(settings.driving.advise_hz, PIPELINE_FRAMES / latency_s)
-    return replace(settings, latency_s=latency_s).drive(
-        max_age_s=usable_max_age_s(latency_s),
-        advise_hz=advise_hz,
-        inflight=pipeline_depth(latency_s, advise_hz),
-        fallback_throttle_scale=min(0.5, 1.0 / latency_s),
-        full_speed_age_s=FULL_SPEED_AGE_S,
-    )
 
 
 def _base(args: argparse.Namespace, scenario: str) -> TrialSettings:
@@ -104,9 +82,9 @@ def single_batch(args: argparse.Namespace) -> Batch:
 
 
 def paper_suite(args: argparse.Namespace) -> list[Batch]:
-    """The paper's Table 1 / appendix matrix, then the latency sweep on zigzag: naive (one
-    frame in flight, no slow-down) for both advisors, and the tuned setting for the oracle;
-    then the oracle made wrong at random, to model a VLM's mistakes. `--backend` names the
+    """The paper's Table 1 / appendix matrix, then the latency sweep on zigzag with the car's
+    defaults for both advisors; then the oracle made wrong at random, to model a VLM's
+    mistakes. `--backend` names the
     advisor under test (vision unless given: a VLM behind openai, or transformers), beside
     the policy alone and the oracle."""
     under_test = args.backend if args.backend != "oracle" else "vision"
@@ -124,11 +102,6 @@ def paper_suite(args: argparse.Namespace) -> list[Batch]:
             batches.append(
                 _batch(f"zigzag {backend} latency {latency_s:g}s", settings, backend, args)
             )
-    for latency_s in TUNED_LATENCIES_S:
-        settings = tuned(_base(args, "zigzag"), latency_s)
-        batches.append(
-            _batch(f"zigzag oracle tuned latency {latency_s:g}s", settings, "oracle", args)
-        )
     for error_rate in ERROR_RATES:
         settings = replace(_base(args, "zigzag"), error_rate=error_rate)
         batches.append(_batch(f"zigzag oracle errors {error_rate:g}", settings, "oracle", args))
@@ -136,36 +109,42 @@ def paper_suite(args: argparse.Namespace) -> list[Batch]:
 
 
 def tuning_suite(args: argparse.Namespace) -> list[Batch]:
-    """At a latency where the naive setting fails (--latency, 2 s if not given), what the
-    design allows: frames in flight (up to a full pipeline, latency x frame rate), a slow-down
-    while no fresh instruction is held, a speed cap, and the instruction max age."""
-    base = _base(args, "zigzag")
-    latency_s = base.latency_s or 2.0
-    naive = replace(base, latency_s=latency_s).drive(
-        inflight=1,
-        fallback_throttle_scale=1.0,
-        max_throttle=1.0,
-        max_age_s=usable_max_age_s(latency_s),
-    )
-    pipeline = pipeline_depth(latency_s, naive.driving.advise_hz)
-    variants = {"naive": naive}
-    for inflight in sorted({4, 8, pipeline}):
-        variants[f"inflight {inflight}"] = naive.drive(inflight=inflight)
-    for scale in (0.5, 0.25, 0.0):
-        variants[f"slow-down {scale:g}"] = naive.drive(fallback_throttle_scale=scale)
-    for cap in (0.75, 0.5):
-        variants[f"speed cap {cap:g}"] = naive.drive(max_throttle=cap)
-    for max_age_s in (latency_s + 0.5, latency_s + 3.0):
-        variants[f"max age {max_age_s:g}s"] = naive.drive(max_age_s=max_age_s)
-    variants[f"inflight {pipeline} + speed cap 0.75"] = naive.drive(
-        inflight=pipeline, max_throttle=0.75
-    )
-    variants[f"inflight {pipeline} + slow-down 0.5"] = naive.drive(
-        inflight=pipeline, fallback_throttle_scale=0.5
-    )
+    """The car's settings for slow advice, chosen on one split and reported on the other.
+
+    `--split val`: each candidate wait scale and advice reach on S011 and S110 at 8 s latency
+    (--latency, if given), seeds from 100. `--split test`: the car's defaults on zigzag at 0,
+    2, 4 and 8 s, at a lognormal latency (p50 4 s, p90 8 s), and with a fifth of the answers
+    wrong in runs of 1 s (at 0 and 8 s), seeds from --seed."""
     backend = args.backend
+    if args.split == "val":
+        latency_s = _base(args, "S011").latency_s or 8.0
+        seeds = tuple(range(VAL_SEED0 + args.seed, VAL_SEED0 + args.seed + args.trials))
+        return [
+            replace(_batch(
+                f"{scenario} {backend} latency {latency_s:g}s wait {scale:g} reach {reach_m:g}m",
+                replace(_base(args, scenario), latency_s=latency_s).drive(
+                    wait_throttle_scale=scale, advice_reach_m=reach_m,
+                    max_age_s=usable_max_age_s(latency_s),
+                ),
+                backend, args,
+            ), seeds=seeds)
+            for scale, reach_m in WAIT_CANDIDATES
+            for scenario in VAL_SCENARIOS
+        ]  # fmt: skip
+    base = _base(args, "zigzag")
+    variants = {
+        f"latency {latency_s:g}s": replace(base, latency_s=latency_s).drive(
+            max_age_s=usable_max_age_s(latency_s)
+        )
+        for latency_s in TEST_LATENCIES_S
+    }
+    variants["latency 4s p90 8s"] = replace(base, latency_s=4.0, latency_p90_s=8.0)
+    for latency_s in (0.0, 8.0):
+        variants[f"latency {latency_s:g}s errors 0.2 in 1s runs"] = replace(
+            variants[f"latency {latency_s:g}s"], error_rate=0.2, error_run_s=1.0
+        )
     return [
-        _batch(f"zigzag {backend} latency {latency_s:g}s {label}", settings, backend, args)
+        _batch(f"zigzag {backend} {label}", settings, backend, args)
         for label, settings in variants.items()
     ]
 

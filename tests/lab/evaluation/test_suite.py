@@ -1,4 +1,5 @@
-"""The suites: the paper's matrix and the tuning variants, built from the CLI's arguments."""
+"""The suites: the paper's matrix, the tuning splits and the generalization scenes, built from
+the CLI's arguments."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from phone_side.cli import build_parser
-from phone_side.lab.evaluation.suite import paper_suite, tuned, tuning_suite
+from phone_side.lab.evaluation.suite import VAL_SCENARIOS, paper_suite, tuning_suite
 
 
 def _args(*argv: str) -> argparse.Namespace:
@@ -17,41 +18,34 @@ def _args(*argv: str) -> argparse.Namespace:
 
 def test_the_paper_suite_is_the_papers_matrix_plus_the_latency_sweep() -> None:
     batches = paper_suite(_args("--suite", "paper"))
-    assert len(batches) == 7 * 3 + 2 * 6 + 4 + 3
+    assert len(batches) == 7 * 3 + 2 * 6 + 3
     assert all(len(b.seeds) == 30 for b in batches)
     zigzag = {b.name: b for b in batches if b.settings.scenario == "zigzag"}
     assert zigzag["zigzag none"].settings.advisor == "none"
     late = zigzag["zigzag oracle latency 8s"].settings
-    assert (late.latency_s, late.driving.max_age_s, late.advisor) == (8.0, 9.0, "server")
+    assert (late.latency_s, late.driving.max_age_s, late.advisor) == (8.0, 12.0, "server")
+    assert late.driving.inflight == 20, "the sweep drives with the car's defaults"
     # Each started advisor answers under its own prefix, so two backends never both answer.
     assert late.key_prefix == "eval/oracle"
     assert zigzag["zigzag vision"].settings.key_prefix == "eval/vision"
-    # The tuned sweep: the whole latency covered by frames in flight, at most 20 of them.
-    for latency_s, hz, inflight, scale in ((1.0, 10.0, 10, 0.5), (2.0, 10.0, 20, 0.5),
-                                           (8.0, 2.5, 20, 0.125)):  # fmt: skip
-        setting = zigzag[f"zigzag oracle tuned latency {latency_s:g}s"].settings
-        assert (setting.driving.advise_hz, setting.driving.inflight) == (hz, inflight)
-        assert setting.driving.fallback_throttle_scale == scale
-        assert setting.driving.max_age_s == latency_s + 1.0
     assert zigzag["zigzag oracle errors 0.3"].settings.error_rate == 0.3
-    with pytest.raises(ValueError, match="latency > 0"):
-        tuned(late, 0.0)
 
 
-def test_the_tuning_suite_varies_one_thing_at_a_time_against_the_naive_setting() -> None:
-    suite = {
-        b.name.rsplit("2s ", 1)[1]: b.settings for b in tuning_suite(_args("--suite", "tuning"))
-    }
-    car = {label: settings.driving for label, settings in suite.items()}
-    assert suite["naive"].latency_s == 2.0
-    assert (car["naive"].inflight, car["naive"].fallback_throttle_scale) == (1, 1.0)
-    assert car["inflight 4"].inflight == 4 and car["inflight 4"].max_age_s == car["naive"].max_age_s
-    assert car["slow-down 0.5"].fallback_throttle_scale == 0.5
-    # A full pipeline keeps one frame per period in flight over the whole latency.
-    assert car["inflight 20"].inflight == 20
-    assert car["speed cap 0.5"].max_throttle == 0.5
-    assert car["inflight 20 + speed cap 0.75"].max_throttle == 0.75
-    assert all(s.scenario == "zigzag" and s.advisor == "server" for s in suite.values())
+def test_the_tuning_suite_chooses_on_val_and_reports_on_test_apart() -> None:
+    oracle = ("--suite", "tuning", "--backend", "oracle", "--trials", "5")
+    val = tuning_suite(_args(*oracle, "--split", "val"))
+    test = tuning_suite(_args(*oracle))
+    assert {b.settings.scenario for b in val} == set(VAL_SCENARIOS)
+    assert {b.settings.scenario for b in test} == {"zigzag"}
+    assert not {s for b in val for s in b.seeds} & {s for b in test for s in b.seeds}
+    assert {b.settings.driving.wait_throttle_scale for b in val} == {0.25, 0.5}
+    assert all(b.settings.latency_s == 8.0 for b in val)
+    by_name = {b.name.removeprefix("zigzag oracle "): b.settings for b in test}
+    assert [by_name[f"latency {s}s"].latency_s for s in (0, 2, 4, 8)] == [0, 2, 4, 8]
+    assert by_name["latency 4s p90 8s"].latency_p90_s == 8.0
+    runs = by_name["latency 8s errors 0.2 in 1s runs"]
+    assert (runs.error_rate, runs.error_run_s, runs.latency_s) == (0.2, 1.0, 8.0)
+    assert all(s.driving == by_name["latency 0s"].driving for s in by_name.values())
 
 
 def test_the_generalization_suite_runs_every_scene_once_per_advisor(
