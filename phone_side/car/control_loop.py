@@ -10,11 +10,12 @@ injected clock (simulation time) and no sleeping. Every freshness judgement (ins
 camera stall, advise and telemetry schedules) uses the injected clock, so both behave alike.
 Nothing on the tick path waits on the network, the advisor, the disk or a log handler.
 
-Advice is aged by distance too (docs/car.md, "Slow advice"): the odometer says how far the car
-drove since each frame's capture, and an instruction stops being used once the car drove past
-where it holds. The policy's class head says when a decision is ahead: there the car asks the
-advisor at the full advise rate and, holding nothing usable, creeps, or stops before the frames
-it waits on would be answered too late to use; elsewhere it asks seldom and drives at speed.
+Advice is aged by distance too (docs/car.md, "A slow advisor"): the odometer says how far the
+car drove since each frame's capture, and an instruction stops being used once the car drove
+past where it holds. The policy's class head says when a decision is ahead: there the car asks
+the advisor at the full advise rate and, holding nothing usable, creeps in its lane, no farther
+than the reach in one answer's time (down to a stop for a very slow advisor); elsewhere it asks
+seldom and drives at speed.
 """
 
 from __future__ import annotations

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from phone_side.car.odometry import DeadReckoning, WheelOdometry
+from phone_side.car.openbot import BoardState
 from shared import ManualClock
 
 S = 1_000_000_000
@@ -32,3 +33,13 @@ def test_wheel_odometry_integrates_the_wheel_speeds() -> None:
     assert odometer.distance_m() == pytest.approx(2 * 3.14159265 * 0.1)
     odometer.on_command(1.0, clock.now_ns())  # commands change nothing
     assert odometer.distance_m() == pytest.approx(2 * 3.14159265 * 0.1)
+
+
+def test_wheel_odometry_reads_an_openbot_boards_wheel_messages() -> None:
+    clock = ManualClock()
+    board = BoardState()
+    odometer = WheelOdometry(lambda: board.wheel_rpm, wheel_diameter_m=0.065, now_ns=clock.now_ns)
+    odometer.distance_m()
+    board.parse("w120.0,120.0")  # both wheels at 2 rev/s
+    clock.advance_ns(S)
+    assert odometer.distance_m() == pytest.approx(2 * 3.14159265 * 0.065)
