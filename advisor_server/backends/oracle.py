@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from advisor_server.backends.base import Advice, AdviceRequest
 from shared import Command
 
@@ -22,7 +24,9 @@ class OracleBackend:
         if command is None or command.value != str(value).upper():
             return Advice(None, "the frame carries no oracle label", reason="no_oracle")
         span = (request.meta or {}).get(SPAN_KEY)
-        valid_for_m = float(span) if isinstance(span, (int, float)) and 0 <= span < 1e6 else None
+        valid_for_m = None
+        if isinstance(span, (int, float)) and not isinstance(span, bool):
+            valid_for_m = float(span) if 0 <= span < math.inf else None  # not NaN, nor infinite
         return Advice(command, f"oracle: {command.value}", confidence=1.0, valid_for_m=valid_for_m)
 
     async def ready(self) -> bool:

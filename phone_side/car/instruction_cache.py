@@ -57,6 +57,14 @@ class Held:
         return self.reach_m - (odometer_m - self.odometer_m)
 
 
+@dataclass(slots=True)
+class _Sent:
+    """A frame sent: where it was taken (odometer reading), and whether it was answered."""
+
+    odometer_m: float
+    answered: bool = False
+
+
 class SentFrames:
     """The frames this car published within the recent window, and which are still unanswered.
 
@@ -74,42 +82,39 @@ class SentFrames:
         if max_send_hz <= 0:
             raise ValueError("max_send_hz must be > 0")
         self.window_ns = window_ns
-        self._answered: collections.OrderedDict[tuple[int, int], bool] = collections.OrderedDict()
-        self._odometer_m: dict[tuple[int, int], float] = {}  # where each frame was taken
+        self._sent: collections.OrderedDict[tuple[int, int], _Sent] = collections.OrderedDict()
         self._max_frames = math.ceil(window_ns / 1e9 * max_send_hz) + 1
         self._first: tuple[int, int] | None = None
         self._newest_forgotten: tuple[int, int] | None = None
 
     def note_sent(self, seq: int, t_capture_ns: int, odometer_m: float = 0.0) -> None:
-        self._answered[(seq, t_capture_ns)] = False
-        self._odometer_m[(seq, t_capture_ns)] = odometer_m
+        self._sent[(seq, t_capture_ns)] = _Sent(odometer_m)
         if self._first is None:
             self._first = (seq, t_capture_ns)
-        while len(self._answered) > self._max_frames:
+        while len(self._sent) > self._max_frames:
             self._forget()
 
     def prune(self, now_ns: int) -> None:
         """Forget frames captured more than a window ago (they are in send order)."""
-        while self._answered:
-            _, t_capture_ns = next(iter(self._answered))
+        while self._sent:
+            _, t_capture_ns = next(iter(self._sent))
             if now_ns - t_capture_ns <= self.window_ns:
                 break
             self._forget()
 
     def forget_all(self) -> None:
-        while self._answered:
+        while self._sent:
             self._forget()
 
     def _forget(self) -> None:
-        self._newest_forgotten, _ = self._answered.popitem(last=False)
-        del self._odometer_m[self._newest_forgotten]
+        self._newest_forgotten, _ = self._sent.popitem(last=False)
 
     def odometer_at(self, seq: int, t_capture_ns: int) -> float:
         """The odometer reading when a known frame was taken."""
-        return self._odometer_m[(seq, t_capture_ns)]
+        return self._sent[(seq, t_capture_ns)].odometer_m
 
     def knows(self, seq: int, t_capture_ns: int) -> bool:
-        return (seq, t_capture_ns) in self._answered
+        return (seq, t_capture_ns) in self._sent
 
     def forgot(self, seq: int, t_capture_ns: int) -> bool:
         """The pair lies among the frames sent and since forgotten (between the first and the
@@ -121,17 +126,17 @@ class SentFrames:
 
     def mark_answered(self, seq: int) -> None:
         """Free frame `seq` and every older one still waiting."""
-        for key in self._answered:
-            if key[0] > seq:
+        for (sent_seq, _), sent in self._sent.items():
+            if sent_seq > seq:
                 break
-            self._answered[key] = True
+            sent.answered = True
 
     def unanswered(self, now_ns: int, timeout_ns: int) -> int:
         """Frames still waiting for an answer; one older than `timeout_ns` stops counting."""
         return sum(
             1
-            for (_, t_capture_ns), answered in self._answered.items()
-            if not answered and now_ns - t_capture_ns <= timeout_ns
+            for (_, t_capture_ns), sent in self._sent.items()
+            if not sent.answered and now_ns - t_capture_ns <= timeout_ns
         )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 from typing import Any
 
@@ -270,4 +271,7 @@ def test_frames_in_flight_are_spread_over_the_answer_time() -> None:
     before = len(rig.link.frames)
     for _ in range(60):
         rig.tick()
-    assert 3 <= len(rig.link.frames) - before <= 5
+    sent = rig.link.frames[before:]
+    assert 3 <= len(sent) <= 5
+    gaps_s = [(b.t_capture_ns - a.t_capture_ns) / 1e9 for a, b in itertools.pairwise(sent)]
+    assert min(gaps_s) >= 0.5 - TICK_S, f"frames went in a burst: {gaps_s}"
