@@ -11,7 +11,10 @@ from typing import Any
 from phone_side.lab.evaluation.stats import Summary, TrialResult, summarize
 from phone_side.lab.evaluation.suite import Batch
 
-HEADER = ("setting", "success", "95 % CI", "outcomes", "mean time s", "advised", "age p50/p90 s")
+HEADER = (
+    "setting", "success", "95 % CI", "outcomes", "mean time s", "advised", "age p50/p90 s",
+    "frames/s",
+)  # fmt: skip
 
 
 def rows(batches: Sequence[Batch], summaries: Sequence[Summary]) -> list[tuple[str, ...]]:
@@ -28,6 +31,7 @@ def rows(batches: Sequence[Batch], summaries: Sequence[Summary]) -> list[tuple[s
                 "-" if summary.mean_time_s is None else f"{summary.mean_time_s:.1f}",
                 f"{summary.advised_share:.0%}",
                 ages,
+                "-" if summary.frames_per_s is None else f"{summary.frames_per_s:.1f}",
             )
         )
     return table

@@ -38,6 +38,7 @@ class TrialResult:
     ticks: int
     advised_ticks: int  # ticks driven with a fresh instruction in use
     instruction_ages_s: tuple[float, ...] = field(default=())  # age at each advised tick
+    frames_sent: int | None = None  # to the advisor: the load the car puts on it (None: not kept)
 
     @property
     def success(self) -> bool:
@@ -54,6 +55,7 @@ class Summary:
     mean_time_s: float | None  # over successful trials
     advised_share: float  # advised ticks / all ticks
     age_s: dict[str, float] | None  # p50 / p90 / max of instruction age while advised
+    frames_per_s: float | None = None  # sent to the advisor per second driven (None: not kept)
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -65,6 +67,7 @@ class Summary:
             "mean_time_s": self.mean_time_s,
             "advised_share": self.advised_share,
             "age_s": self.age_s,
+            "frames_per_s": self.frames_per_s,
         }
 
 
@@ -79,6 +82,13 @@ def summarize(results: Sequence[TrialResult]) -> Summary:
     success_times = [result.time_s for result in results if result.success]
     ticks = sum(result.ticks for result in results)
     ages = sorted(age for result in results for age in result.instruction_ages_s)
+    sent = [result.frames_sent for result in results]
+    driven_s = sum(result.time_s for result in results)
+    frames_per_s = (
+        sum(n for n in sent if n is not None) / driven_s
+        if driven_s > 0 and None not in sent
+        else None
+    )
     return Summary(
         trials=len(results),
         successes=successes,
@@ -90,6 +100,7 @@ def summarize(results: Sequence[TrialResult]) -> Summary:
         age_s={"p50": _quantile(ages, 0.5), "p90": _quantile(ages, 0.9), "max": ages[-1]}
         if ages
         else None,
+        frames_per_s=frames_per_s,
     )
 
 

@@ -91,6 +91,7 @@ class Driver:
         if self.gate is not None:
             self.gate.clear()
         ticks = advised = 0
+        frames_before = self.loop.frames_offered
         ages: list[float] = []
         t_start_ns = self.clock.now_ns()
         while not self.platform.done and ticks < self.max_ticks:
@@ -112,6 +113,7 @@ class Driver:
             ticks=ticks,
             advised_ticks=advised,
             instruction_ages_s=tuple(ages),
+            frames_sent=self.loop.frames_offered - frames_before,
         )
 
     def close(self) -> None:

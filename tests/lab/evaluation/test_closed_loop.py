@@ -128,6 +128,7 @@ def test_the_fixed_advisor_drives_one_row_of_the_policy(random_policy: Path) -> 
     with Driver(settings, vehicle="fixed") as driver:
         result = driver.run(0)
     assert result.advised_ticks >= result.ticks - 2  # answered from the second tick on
+    assert result.frames_sent is not None and 1 <= result.frames_sent <= result.ticks
     # A frame every 0.1 s, answered at once; a frame is one tick old when it is sent.
     assert max(result.instruction_ages_s) <= 0.1 + 1 / 30 + 1e-6
 

@@ -35,3 +35,12 @@ def test_summary_counts_causes_times_and_advice() -> None:
     assert summary.advised_share == pytest.approx(510 / 2730)
     assert summary.age_s == {"p50": 0.2, "p90": 1.0, "max": 1.0}
     assert summary.to_json()["ci95"] == list(summary.ci95)
+    assert summary.frames_per_s is None, "a trial that kept no frame count gives no load"
+
+
+def test_summary_gives_the_load_on_the_advisor_per_second_driven() -> None:
+    results = [
+        TrialResult(0, "success", "", 10.0, 300, 300, frames_sent=100),
+        TrialResult(1, "collision", "bin#1", 5.0, 150, 150, frames_sent=20),
+    ]
+    assert summarize(results).frames_per_s == pytest.approx(120 / 15.0)
