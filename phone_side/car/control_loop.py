@@ -2,8 +2,11 @@
 
 The constructor wires inputs and outputs; `update()` reads (newest camera frame, instructions
 and controls the link already holds); `step()` computes (policy, mode, safety limits) with no
-I/O; `publish()` writes (actuator, frame hand-off to the advisor, telemetry, recorder).
-`tick()` is one read-compute-write; `run()` paces ticks in real time with a RateKeeper.
+I/O; `publish()` writes (actuator, frame hand-off to the advisor, telemetry).
+`tick()` is one read-compute-write; `run()` paces ticks in real time with a RateKeeper. Each
+tick's report carries what a drive log needs (the new frame, the advice in use, the answers
+and telemetry of the tick), so a log (MCAP, a live view) is a tick hook and costs nothing when
+there is none; the recorders are such hooks too.
 
 Two ways to drive it: `run()` on the wall clock, or `tick()` called by an evaluation with an
 injected clock (simulation time) and no sleeping. Every freshness judgement (instruction age,
@@ -42,6 +45,7 @@ from shared import (
     Command,
     Control,
     ControlAction,
+    Instruction,
     Mode,
     ProtocolError,
     Telemetry,
@@ -84,12 +88,6 @@ class Link(Protocol):
     def poll_controls(self) -> list[bytes]: ...
 
 
-class FrameSink(Protocol):
-    """Takes each new frame with the action applied to it (the recorder)."""
-
-    def offer(self, frame: CameraFrame, steering: float, throttle: float) -> None: ...
-
-
 @dataclass(frozen=True, slots=True)
 class Inputs:
     now_ns: int
@@ -97,6 +95,7 @@ class Inputs:
     held: Held | None
     instruction_age_s: float | None  # of `held` at now_ns; None when nothing is held
     odometer_m: float = 0.0
+    answers: tuple[Instruction, ...] = ()  # the advisor's answers accepted this tick
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +106,7 @@ class Decision:
     command: Command | None  # the row of V the policy used; None when stopped
     stop_reasons: tuple[str, ...] = ()
     decision_ahead: bool = False  # the policy's class head sees a LEFT / RIGHT decision
+    waiting: bool = False  # a decision is ahead with no usable advice: the car creeps in lane
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,6 +122,11 @@ class TickReport:
     decision: Decision
     instruction_age_s: float | None
     times: TickTimes
+    frame: CameraFrame | None = None  # the frame this tick drove on, when it is new this tick
+    held: Held | None = None  # the advice in use
+    odometer_m: float = 0.0
+    answers: tuple[Instruction, ...] = ()  # the advisor's answers accepted this tick
+    telemetry: Telemetry | None = None  # the telemetry message sent this tick
 
 
 def decision_ahead(action: Action, threshold: float) -> bool:
@@ -183,7 +188,6 @@ class ControlLoop:
         policy: Policy,
         clock: Clock,
         link: Link | None = None,
-        recorder: FrameSink | None = None,
         odometer: Odometer | None = None,
         stepped: bool = False,
     ) -> None:
@@ -200,7 +204,6 @@ class ControlLoop:
         )
         self.clock = clock
         self.link = link
-        self.recorder = recorder
         self.odometer = odometer or DeadReckoning(settings.full_throttle_speed_mps)
         self._split_policy = policy if isinstance(policy, SplitPolicy) else None
         self.cache = InstructionCache(
@@ -220,7 +223,7 @@ class ControlLoop:
         self._next_telemetry_ns = 0
         self._seq = 0
         self._last_sent_index = -1
-        self._last_recorded_index = -1
+        self._last_reported_index = -1
         self.mode: Mode | None = None
         self.last: TickReport | None = None
         self.ticks = 0
@@ -236,13 +239,16 @@ class ControlLoop:
         self.cache.clear()
         self.rate.reset()
         self._last_sent_index = -1
-        self._last_recorded_index = -1
+        self._last_reported_index = -1
 
     # -- read ---------------------------------------------------------------------------------
     def update(self) -> Inputs:
+        answers: list[Instruction] = []
         if self.link is not None:
             for payload in self.link.poll_instructions():
-                self.cache.offer_payload(payload)
+                accepted = self.cache.offer_payload(payload)
+                if accepted is not None:
+                    answers.append(accepted)
             for payload in self.link.poll_controls():
                 self._handle_control(payload)
         frame = self.camera.latest()
@@ -252,8 +258,9 @@ class ControlLoop:
         held = self.cache.current(odometer_m)
         age_s = None if held is None else held.age_ns(now_ns) / 1e9
         return Inputs(
-            now_ns=now_ns, frame=frame, held=held, instruction_age_s=age_s, odometer_m=odometer_m
-        )
+            now_ns=now_ns, frame=frame, held=held, instruction_age_s=age_s, odometer_m=odometer_m,
+            answers=tuple(answers),
+        )  # fmt: skip
 
     def _handle_control(self, payload: bytes) -> None:
         try:
@@ -305,7 +312,9 @@ class ControlLoop:
         )
         if waiting:
             throttle = min(throttle, self._waiting_throttle())
-        decision = Decision(mode, steering, throttle, command, decision_ahead=ahead)
+        decision = Decision(
+            mode, steering, throttle, command, decision_ahead=ahead, waiting=waiting
+        )
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
 
     def _waiting_throttle(self) -> float:
@@ -319,25 +328,22 @@ class ControlLoop:
         return min(1.0, speed_mps / self.settings.full_throttle_speed_mps)
 
     # -- write --------------------------------------------------------------------------------
-    def publish(self, inputs: Inputs, decision: Decision) -> None:
+    def publish(self, inputs: Inputs, decision: Decision) -> Telemetry | None:
+        """Returns the telemetry message sent this tick, if one was."""
         self.actuator.apply(decision.steering, decision.throttle)
         self.odometer.on_command(decision.throttle, inputs.now_ns)
         self._log_mode(decision)
         frame = inputs.frame
-        if (
-            frame is not None
-            and self.recorder is not None
-            and frame.index != self._last_recorded_index
-        ):
-            self._last_recorded_index = frame.index
-            self.recorder.offer(frame, decision.steering, decision.throttle)
         if self.link is None:
-            return
+            return None
         if frame is not None and self._advise_due(inputs.now_ns, frame, decision.decision_ahead):
             self._offer_frame(inputs, frame)
-        if inputs.now_ns >= self._next_telemetry_ns:
-            self._next_telemetry_ns = inputs.now_ns + self._telemetry_ns - self._tick_ns // 2
-            self.link.offer_telemetry(self._telemetry(inputs, decision))
+        if inputs.now_ns < self._next_telemetry_ns:
+            return None
+        self._next_telemetry_ns = inputs.now_ns + self._telemetry_ns - self._tick_ns // 2
+        telemetry = self._telemetry(inputs, decision)
+        self.link.offer_telemetry(telemetry)
+        return telemetry
 
     def _advise_due(self, now_ns: int, frame: CameraFrame, ahead: bool) -> bool:
         """A frame may go now: where no decision is ahead the advisor is asked seldom, since
@@ -399,16 +405,26 @@ class ControlLoop:
         if self.watchdog.stopped and decision.mode is not Mode.STOPPED:
             # A stop latched while the tick computed (the hang guard's) wins over its result.
             decision = Decision(Mode.STOPPED, 0.0, 0.0, None, self.watchdog.reasons)
-        self.publish(inputs, decision)
+        telemetry = self.publish(inputs, decision)
         self.rate.tick(inputs.now_ns)
         self.ticks += 1
         self.ticks_by_mode[decision.mode] += 1
+        frame = inputs.frame
+        new_frame = None
+        if frame is not None and frame.index != self._last_reported_index:
+            self._last_reported_index = frame.index
+            new_frame = frame
         total_ns = time.perf_counter_ns() - t_start_ns
         report = TickReport(
             inputs.now_ns,
             decision,
             inputs.instruction_age_s,
             TickTimes(times.preprocess_ns, times.policy_ns, total_ns),
+            frame=new_frame,
+            held=inputs.held,
+            odometer_m=inputs.odometer_m,
+            answers=inputs.answers,
+            telemetry=telemetry,
         )
         self.last = report
         return report

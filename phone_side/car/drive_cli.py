@@ -56,7 +56,11 @@ def register(
         help="send frames to an advisor server, or drive with no advisor at all",
     )  # fmt: skip
     parser.add_argument("--episodes", type=int, default=1, help="sim episodes; 0 = until stopped")
-    parser.add_argument("--record", metavar="DIR", help="also record the drive as routes here")
+    parser.add_argument(
+        "--record", metavar="PATH",
+        help="also record the drive: as dataset routes into a folder, or as MCAP when PATH ends "
+        "in .mcap (Foxglove opens it)",
+    )  # fmt: skip
     parser.add_argument(
         "--label", type=Command, choices=list(Command), default=Command.MIDDLE,
         help="route label of recorded routes",
@@ -113,6 +117,33 @@ def stop_on_signals() -> Iterator[threading.Event]:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+
+
+class RouteRecorder(Protocol):
+    """Records routes as a tick hook: `Recorder` (dataset routes) or `McapLog` (MCAP)."""
+
+    @property
+    def recording(self) -> bool: ...
+    @property
+    def routes_written(self) -> list[str]: ...
+    def start_route(self, label: Command) -> str: ...
+    def stop_route(self) -> None: ...
+    def close(self) -> None: ...
+    def __call__(self, report: TickReport) -> None: ...
+
+
+def open_recorder(
+    path: str, *, vehicle: str, camera_profile: str, teleop: bool, jpeg_quality: int = 90
+) -> RouteRecorder:
+    """An MCAP log when `path` ends in .mcap, else a dataset recorder into the folder."""
+    if path.endswith(".mcap"):
+        from phone_side.car.mcap_log import McapLog
+
+        return McapLog(
+            path, vehicle=vehicle, camera_profile=camera_profile,
+            commands="teleop" if teleop else "policy", jpeg_quality=jpeg_quality,
+        )  # fmt: skip
+    return Recorder(path, camera_profile=camera_profile, jpeg_quality=jpeg_quality)
 
 
 class StatusLog:
@@ -235,15 +266,20 @@ def open_car(
     *,
     advise: bool,
     record: str | None,
-) -> tuple[ControlLoop, Platform, Recorder | None]:
+    teleop: bool = False,
+) -> tuple[ControlLoop, Platform, RouteRecorder | None]:
     """Open the platform, the link and (into `record`) a recorder, each closed by `stack`,
-    and wire the control loop to them (`drive` and `record` alike)."""
+    and wire the control loop to them (`drive` and `record` alike); the recorder is a tick
+    hook, so the caller passes it to the loop's `run`."""
     platform = build_platform(args, clock, settings.rate_hz)
     stack.callback(platform.close)
     link = stack.enter_context(open_link(args, advise=advise, jpeg_quality=settings.jpeg_quality))
     recorder = None
     if record is not None:
-        recorder = Recorder(record, camera_profile=platform.camera_profile)
+        recorder = open_recorder(
+            record, vehicle=args.vehicle, camera_profile=platform.camera_profile, teleop=teleop,
+            jpeg_quality=settings.jpeg_quality,
+        )  # fmt: skip
         stack.callback(recorder.close)
     loop = ControlLoop(
         settings,
@@ -253,7 +289,6 @@ def open_car(
         policy=policy,
         clock=clock,
         link=link,
-        recorder=recorder,
         odometer=platform.odometer,
         stepped=platform.stepped,
     )
@@ -264,10 +299,12 @@ def drive(
     loop: ControlLoop,
     platform: Platform,
     args: argparse.Namespace,
-    recorder: Recorder | None,
+    recorder: RouteRecorder | None,
     stop: threading.Event,
 ) -> None:
     hooks: list[Callable[[TickReport], None]] = [StatusLog(loop)]
+    if recorder is not None:
+        hooks.append(recorder)
     if isinstance(loop.link, ZenohLink) and loop.settings.advise_hz > 0:
         hooks.append(AdvisorWatch(loop.link, dialled(args)))
 

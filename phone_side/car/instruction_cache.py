@@ -184,13 +184,15 @@ class InstructionCache:
         odometer reading where it was taken."""
         self.sent.note_sent(seq, t_capture_ns, odometer_m)
 
-    def offer_payload(self, payload: bytes) -> bool:
-        """Decode and offer one payload from the instruction key; True if accepted."""
+    def offer_payload(self, payload: bytes) -> Instruction | None:
+        """Decode and offer one payload from the instruction key; the instruction if accepted
+        (a drive log records the answers)."""
         try:
             instruction = decode_as(payload, Instruction)
         except ProtocolError as err:
-            return self._reject("malformed", f"malformed instruction: {err}", cause=err.reason)
-        return self.offer(instruction)
+            self._reject("malformed", f"malformed instruction: {err}", cause=err.reason)
+            return None
+        return instruction if self.offer(instruction) else None
 
     def offer(self, instruction: Instruction) -> bool:
         """Judge one instruction now; True if accepted (a nil command only refreshes liveness)."""

@@ -14,9 +14,14 @@ from typing import Any
 
 from phone_side.car.async_logging import queued_logging
 from phone_side.car.control_loop import ControlLoop
-from phone_side.car.drive_cli import add_car_args, open_car, settings_from_args, stop_on_signals
+from phone_side.car.drive_cli import (
+    RouteRecorder,
+    add_car_args,
+    open_car,
+    settings_from_args,
+    stop_on_signals,
+)
 from phone_side.car.platforms import Platform, PlatformKind, add_platform_args
-from phone_side.car.recorder import Recorder
 from phone_side.car.teleop import HELP, Teleop, TeleopPolicy, TerminalKeys, read_keys_forever
 from shared import CodriverError, Command, MonotonicClock, add_session_args
 
@@ -31,7 +36,10 @@ def register(
         description=__doc__,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("out", metavar="DIR", help="dataset folder to write routes into")
+    parser.add_argument(
+        "out", metavar="PATH",
+        help="dataset folder to write routes into, or an MCAP file (PATH ending in .mcap)",
+    )  # fmt: skip
     parser.add_argument(
         "--label", type=Command, choices=list(Command), default=Command.MIDDLE,
         help="route label until one is picked with 1/2/3",
@@ -53,8 +61,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         with queued_logging(), contextlib.ExitStack() as stack:
             keys = stack.enter_context(TerminalKeys())
+            policy = TeleopPolicy(teleop)
             loop, platform, recorder = open_car(
-                stack, args, settings, clock, TeleopPolicy(teleop), advise=False, record=args.out
+                stack, args, settings, clock, policy, advise=False, record=args.out, teleop=True
             )
             assert recorder is not None  # asked for, so made
             stop = stack.enter_context(stop_on_signals())
@@ -86,18 +95,22 @@ def run(args: argparse.Namespace) -> int:
 
 
 def drive_until_quit(
-    loop: ControlLoop, platform: Platform, recorder: Recorder, seed: int, stop: threading.Event
+    loop: ControlLoop,
+    platform: Platform,
+    recorder: RouteRecorder,
+    seed: int,
+    stop: threading.Event,
 ) -> None:
     """Real car: drive until quit. Simulator: when an episode ends, the route ends with it and
     the scenario restarts with the next seed."""
     sim = platform.episodes
     if sim is None:
-        loop.run(stop)
+        loop.run(stop, on_tick=recorder)
         return
     while not stop.is_set():
         sim.reset(seed)
         loop.reset()
-        loop.run(stop, until=lambda: sim.done)
+        loop.run(stop, until=lambda: sim.done, on_tick=recorder)
         recorder.stop_route()
         if sim.outcome is not None:
             print(f"episode seed {seed}: {sim.outcome.kind} ({sim.outcome.detail})", flush=True)

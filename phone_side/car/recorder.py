@@ -1,9 +1,10 @@
 """The recorder: writes driving data as dataset routes, off the control loop's thread.
 
-The loop offers each new frame with the action applied to it; a worker thread writes it
-through `phone_side.car.dataset.RouteWriter` (JPEG + one CSV row, rows flushed at least once a
-second). The hand-off queue is short and drops (and counts) frames when the disk falls
-behind, so the loop never waits on the disk and a crash loses at most about the last second.
+A tick hook of the control loop: each new frame, with the action applied to it, goes to a
+worker thread that writes it through `phone_side.car.dataset.RouteWriter` (JPEG + one CSV row,
+rows flushed at least once a second). The hand-off queue is short and drops (and counts)
+frames when the disk falls behind, so the loop never waits on the disk and a crash loses at
+most about the last second.
 A route is started and stopped by the operator (teleop) or once per episode.
 """
 
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from phone_side.car.cameras import CameraFrame
+from phone_side.car.control_loop import TickReport
 from phone_side.car.dataset import RouteWriter
 from shared import Command
 
@@ -97,6 +99,11 @@ class Recorder:
         if self._recording:
             self._recording = False
             self._queue.put(_Stop())
+
+    def __call__(self, report: TickReport) -> None:
+        """The tick hook: the tick's new frame, if any, with the action applied to it."""
+        if report.frame is not None:
+            self.offer(report.frame, report.decision.steering, report.decision.throttle)
 
     def offer(self, frame: CameraFrame, steering: float, throttle: float) -> None:
         """Queue one frame of the current route; never blocks (drops when the disk lags)."""

@@ -19,6 +19,7 @@ from phone_side.lab.sim.platform import SimPlatform
 from shared import Clock, Command
 from tests.car.helpers import FakePolicy, FakeSim
 from tests.car.test_end_to_end import Responder
+from tests.car.test_mcap_log import read_back
 from tests.conftest import Loopback, free_tcp_port
 
 
@@ -169,6 +170,26 @@ def test_record_by_keyboard(
     assert fake_car, "drove the fake simulator"
     assert routes and {r.label for r in routes} == {Command.LEFT}
     assert all(f.throttle == 0.2 for r in routes for f in r.frames)
+
+
+def test_drive_and_record_write_mcap_when_asked(
+    fake_car: list[FakeSim], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    drive_argv = ["drive", "--advisor", "none", "--episodes", "2", "--rate", "100"]
+    assert main([*drive_argv, "--record", str(tmp_path / "drive.mcap"), "--label", "RIGHT"]) == 0
+    metadata, topics = read_back(tmp_path / "drive.mcap")
+    assert metadata["commands"] == "policy"
+    assert [(r["event"], r["label"]) for r in topics["/route"]] == [
+        ("start", "RIGHT"), ("stop", "RIGHT"), ("start", "RIGHT"), ("stop", "RIGHT"),
+    ]  # fmt: skip
+    assert len(topics["/camera"]) >= 10 and topics["/pose"]  # the simulator knows its pose
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(record_cli, "TerminalKeys", ScriptedTerminal)
+        assert main(["record", str(tmp_path / "teleop.mcap"), "--rate", "100"]) == 0
+    metadata, topics = read_back(tmp_path / "teleop.mcap")
+    assert metadata["commands"] == "teleop"
+    assert topics["/controls"] and {c["command"] for c in topics["/controls"]} == {"LEFT"}
+    assert {c["throttle"] for c in topics["/controls"]} == {0.2}
 
 
 class FakePresence:

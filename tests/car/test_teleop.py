@@ -57,7 +57,6 @@ def test_teleop_drives_the_loop_and_records_a_labelled_route(tmp_path: Path) -> 
         actuator=actuator,
         policy=TeleopPolicy(teleop),
         clock=clock,
-        recorder=recorder,
     )
     events: list[str] = []
 
@@ -74,6 +73,7 @@ def test_teleop_drives_the_loop_and_records_a_labelled_route(tmp_path: Path) -> 
     for _ in range(5):
         camera.capture()
         report = loop.tick()
+        recorder(report)
         clock.advance_s(1 / 30)
     assert report.decision.mode is Mode.FALLBACK
     assert actuator.applied[-1] == (0.2, 0.2)

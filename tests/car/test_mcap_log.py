@@ -1,0 +1,157 @@
+"""MCAP recordings: every channel has its schema, every message fits it, nothing is lost, and
+a file is never overwritten. Read back with the `mcap` package's own reader."""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from phone_side.car.cameras import CameraFrame
+from phone_side.car.control_loop import ControlLoop
+from phone_side.car.mcap_log import SCHEMAS, McapLog
+from phone_side.car.settings import DriveSettings
+from shared import Command, ManualClock, decode_jpeg
+from tests.car.helpers import VEHICLE, FakeCamera, FakeLink, FakePolicy, RecordingActuator
+
+TICKS = 40
+
+
+def read_back(path: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
+    """The file's codriver metadata, and its messages by topic (each checked on its schema)."""
+    by_topic: dict[str, list[dict[str, Any]]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        (metadata,) = [m.metadata for m in reader.iter_metadata() if m.name == "codriver"]
+        counts = {
+            summary.channels[c].topic: n
+            for c, n in summary.statistics.channel_message_counts.items()
+        }
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None and channel.message_encoding == "json"
+            assert schema.encoding == "jsonschema"
+            assert schema.name == SCHEMAS[channel.topic][0]
+            decoded = json.loads(message.data)
+            jsonschema.validate(decoded, json.loads(schema.data))
+            assert message.log_time == message.publish_time
+            by_topic.setdefault(channel.topic, []).append(decoded)
+    assert counts == {topic: len(messages) for topic, messages in by_topic.items()}
+    return dict(metadata), by_topic
+
+
+class PosedCamera(FakeCamera):
+    """Frames whose meta has the simulator's pose and oracle command."""
+
+    def capture(self) -> CameraFrame:
+        frame = super().capture()
+        meta = {"x_m": 0.5 * frame.index, "y_m": 0.1, "yaw_rad": 0.2, "oracle": "LEFT"}
+        self._latest = dataclasses.replace(frame, meta=meta)
+        return self._latest
+
+
+def drive(path: Path, ticks: int = TICKS, answer_every: int = 10) -> McapLog:
+    """A car with a fake advisor that answers every `answer_every`-th frame it gets, with
+    reasoning; the log records one route."""
+    clock = ManualClock(1_000_000_000)
+    camera = FakeCamera(clock, shape=(160, 320))
+    link = FakeLink()
+    loop = ControlLoop(
+        DriveSettings(),
+        vehicle=VEHICLE,
+        camera=camera,
+        actuator=RecordingActuator(),
+        policy=FakePolicy(),
+        clock=clock,
+        link=link,
+    )
+    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="policy")
+    log.start_route(Command.LEFT)
+    for tick in range(ticks):
+        camera.capture()
+        log(loop.tick())
+        clock.advance_s(1 / 30)
+        if link.frames and tick % answer_every == 0:
+            link.answer(link.frames[-1], Command.RIGHT)
+    log.close()
+    return log
+
+
+def test_a_drive_writes_every_channel_with_its_schema(tmp_path: Path) -> None:
+    path = tmp_path / "drive.mcap"
+    log = drive(path)
+    metadata, topics = read_back(path)
+    assert metadata == {"vehicle": VEHICLE, "camera_profile": "sim", "commands": "policy"}
+    counts = Counter({topic: len(messages) for topic, messages in topics.items()})
+    assert counts["/camera"] == counts["/camera/meta"] == counts["/controls"] == TICKS
+    assert counts["/odometry"] == TICKS and counts["/route"] == 2
+    assert counts["/telemetry"] >= 1 and "/pose" not in counts  # no pose off the simulator
+    assert log.ticks_dropped == 0
+    image = topics["/camera"][5]
+    assert image["format"] == "jpeg" and image["frame_id"] == "camera"
+    assert decode_jpeg(base64.b64decode(image["data"])).shape == (160, 320, 3)
+    answers = topics["/advisor/instruction"]
+    assert answers and all(a["command"] == "RIGHT" and a["latency_s"] >= 0 for a in answers)
+    sources = Counter(c["source"] for c in topics["/controls"])
+    assert sources["policy"] >= 1 and sources["advisor"] >= 1  # before and after advice came
+    advised = [c for c in topics["/controls"] if c["source"] == "advisor"]
+    assert all(c["command"] == "RIGHT" and c["advice_frame_seq"] >= 1 for c in advised)
+    assert [r["event"] for r in topics["/route"]] == ["start", "stop"]
+    assert {r["label"] for r in topics["/route"]} == {"LEFT"}
+
+
+def test_the_simulators_pose_goes_to_a_foxglove_pose(tmp_path: Path) -> None:
+    path = tmp_path / "sim.mcap"
+    clock = ManualClock(1_000_000_000)
+    camera = PosedCamera(clock)
+    loop = ControlLoop(
+        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
+        policy=FakePolicy(), clock=clock,
+    )  # fmt: skip
+    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="policy")
+    log.start_route(Command.MIDDLE)
+    for _ in range(3):
+        camera.capture()
+        log(loop.tick())
+        clock.advance_s(1 / 30)
+    log.close()
+    _, topics = read_back(path)
+    poses = topics["/pose"]
+    assert [p["pose"]["position"]["x"] for p in poses] == [0.0, 0.5, 1.0]
+    assert poses[0]["frame_id"] == "hallway"
+    assert poses[0]["pose"]["orientation"]["w"] == pytest.approx(0.995, abs=1e-3)
+    assert topics["/camera/meta"][1]["meta"]["oracle"] == "LEFT"
+
+
+def test_ticks_outside_a_route_are_not_written(tmp_path: Path) -> None:
+    path = tmp_path / "idle.mcap"
+    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="teleop")
+    clock = ManualClock(1_000_000_000)
+    camera = FakeCamera(clock)
+    loop = ControlLoop(
+        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
+        policy=FakePolicy(), clock=clock,
+    )  # fmt: skip
+    camera.capture()
+    log(loop.tick())
+    log.close()
+    metadata, topics = read_back(path)
+    assert metadata["commands"] == "teleop" and topics == {}
+
+
+def test_an_existing_file_is_not_overwritten(tmp_path: Path) -> None:
+    path = tmp_path / "kept.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(FileExistsError):
+        McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="policy")
+    assert path.read_bytes() == b"precious"
+    with pytest.raises(ValueError, match="commands must be one of"):
+        McapLog(tmp_path / "new.mcap", vehicle=VEHICLE, camera_profile="sim", commands="me")
