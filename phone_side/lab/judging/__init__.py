@@ -1,0 +1,1 @@
+"""Advisors judged on recorded frames: `codriver-car judge` (docs/recordings.md)."""
