@@ -70,11 +70,16 @@ def record_off_sim(path: Path, commands: str, label: Command = Command.LEFT) -> 
     return path
 
 
-def test_sim_recordings_at_every_lighting_through_real_servers(tmp_path: Path) -> None:
+def test_sim_recordings_at_every_lighting_through_real_servers(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     paths = [record_sim(tmp_path / f"{lighting}.mcap", lighting) for lighting in LIGHTING_PRESETS]
     out = tmp_path / "judged"
     argv = ["judge", *map(str, paths), "--advisor", ORACLE, "--advisor", VISION, "--every", "3"]
     assert main([*argv, "--out", str(out), "--timeout", "20"]) == 0
+    printed = capsys.readouterr().out
+    for lighting in LIGHTING_PRESETS:  # a row per recording, a column per advisor
+        assert f"| {lighting}.mcap | {-(-TICKS // 3)}/{-(-TICKS // 3)} (100%) |" in printed
     results = json.loads((out / "results.json").read_text())
     oracle, vision = results["advisors"]
     per_recording = -(-TICKS // 3)

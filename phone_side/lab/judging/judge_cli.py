@@ -91,7 +91,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     from phone_side.lab.judging.recordings import read_recording
-    from phone_side.lab.judging.scoring import confusion_table, contact_sheet, table
+    from phone_side.lab.judging.scoring import (
+        by_recording_table,
+        confusion_table,
+        contact_sheet,
+        table,
+    )
 
     if args.every < 1 or (args.max_frames is not None and args.max_frames < 1):
         print("codriver-car judge: error: --every and --max-frames must be >= 1")
@@ -114,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
     labels = ", ".join(sorted({f"{r.name} ({r.labels})" for r in recordings}))
     print(f"\nlabels: {labels}\n")
     print(table(scores))
+    if len(recordings) > 1:
+        print("\n" + by_recording_table(scores))
     for score in scores:
         print("\n" + confusion_table(score))
     if args.out is not None:

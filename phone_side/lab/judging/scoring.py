@@ -109,6 +109,23 @@ def table(scores: list[Score]) -> str:
     return "\n".join(lines)
 
 
+def by_recording_table(scores: list[Score]) -> str:
+    """Agreement per recording (rows) and advisor (columns): where each one fails."""
+    names = list(dict.fromkeys(v.frame.recording for s in scores for v in s.verdicts))
+    lines = [
+        "| recording | " + " | ".join(s.advisor for s in scores) + " |",
+        "|---|" + "---|" * len(scores),
+    ]
+    for name in names:
+        cells = []
+        for s in scores:
+            mine = [v for v in s.verdicts if v.frame.recording == name]
+            right = sum(v.right for v in mine)
+            cells.append(f"{right}/{len(mine)} ({right / len(mine):.0%})" if mine else "-")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def confusion_table(score: Score) -> str:
     """Rows: the label; columns: the answer (markdown)."""
     counts = score.confusion()
