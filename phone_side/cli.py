@@ -1,5 +1,6 @@
 """`codriver-car`: the car's commands (`drive`, `record`) and the lab's (`demo`, `eval`, `sim`,
-`collect`, `train`, `recipe`, `export`, `import-openbot`) behind one command line.
+`collect`, `train`, `recipe`, `export`, `import-openbot`, `export-lerobot`, `import-lerobot`,
+`judge`) behind one command line.
 
 This module is the one place that joins the two: it hands the lab's simulator to `drive` and
 `record` as a platform kind, so the car runtime itself never imports the lab. Each subcommand
@@ -16,8 +17,9 @@ import sys
 import threading
 
 from phone_side.car import drive_cli, record_cli
-from phone_side.lab import openbot_import
+from phone_side.lab import lerobot_cli, openbot_import
 from phone_side.lab.evaluation import demo, eval_cli
+from phone_side.lab.judging import judge_cli
 from phone_side.lab.sim import cli as sim_cli
 from phone_side.lab.sim import collect
 from phone_side.lab.sim.platform import SIM
@@ -36,7 +38,18 @@ def build_parser() -> argparse.ArgumentParser:
     drive_cli.register(subparsers, platforms=[SIM], default="sim")
     record_cli.register(subparsers, platforms=[SIM], default="sim")
     car_commands = set(subparsers.choices)
-    lab = (demo, eval_cli, sim_cli, collect, train_cli, recipe, export_cli, openbot_import)
+    lab = (
+        demo,
+        eval_cli,
+        sim_cli,
+        collect,
+        train_cli,
+        recipe,
+        export_cli,
+        openbot_import,
+        lerobot_cli,
+        judge_cli,
+    )
     for lab_command in lab:
         lab_command.register(subparsers)
     for name, command in subparsers.choices.items():

@@ -14,6 +14,7 @@ _EXTRA_MARKER = re.compile(r"""extra\s*==\s*["']([^"']+)["']""")
 EXTRA_OF = {
     "torch": "car",
     "serial": "car",
+    "mcap": "car",
     "onnxruntime": "car-onnx",
     "fastapi": "server",
     "uvicorn": "server",
@@ -25,6 +26,9 @@ EXTRA_OF = {
     "PIL": "lab",
     "tqdm": "lab",
     "onnx": "lab",
+    "pyarrow": "lab",
+    "av": "lab",
+    "rerun": "rerun",
 }
 
 

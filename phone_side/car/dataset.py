@@ -32,7 +32,7 @@ from shared import CodriverError, Command
 FORMAT_NAME = "codriver-route"
 FORMAT_VERSION = 1
 CSV_HEADER = ("frame", "t_ns", "steering", "throttle")
-_ROUTE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
+ROUTE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _FLUSH_EVERY_S = 1.0
 
 
@@ -69,8 +69,8 @@ class RouteWriter:
         extra: dict[str, Any] | None = None,
         jpeg_quality: int = 90,
     ) -> None:
-        if not _ROUTE_ID.match(route_id):
-            raise ValueError(f"route_id {route_id!r} must match {_ROUTE_ID.pattern}")
+        if not ROUTE_ID.match(route_id):
+            raise ValueError(f"route_id {route_id!r} must match {ROUTE_ID.pattern}")
         if not 1 <= jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
         self.dir = Path(root) / route_id

@@ -293,7 +293,7 @@ class McapLog:
         self.stop_route()
         self._queue.put(None)
         self._worker.join(timeout=30.0)
-        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._writer.finish()  # type: ignore[no-untyped-call]  # mcap leaves finish() unannotated
         self._file.close()
         written = sum(self.messages_written.values())
         log.info("wrote %s: %d messages, %d ticks dropped", self.path, written, self.ticks_dropped)

@@ -66,7 +66,7 @@ def test_the_lab_brings_the_simulator_plots_training_and_the_server(package: str
 
 @pytest.mark.parametrize(("module", "extra"), sorted(EXTRA_OF.items()))
 def test_the_extra_a_missing_package_names_brings_it(module: str, extra: str) -> None:
-    distribution = {"serial": "pyserial", "PIL": "pillow"}.get(module, module)
+    distribution = {"serial": "pyserial", "PIL": "pillow", "rerun": "rerun-sdk"}.get(module, module)
     assert canonicalize_name(distribution) in closure({extra})
 
 
