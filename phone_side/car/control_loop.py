@@ -18,7 +18,8 @@ car drove since each frame's capture, and an instruction stops being used once t
 past where it holds. The policy's class head says when a decision is ahead: there the car asks
 the advisor at the full advise rate and, holding nothing usable, creeps in its lane, no farther
 than the reach in one answer's time (down to a stop for a very slow advisor); elsewhere it asks
-seldom and drives at speed.
+seldom and drives at speed. An advisor's MIDDLE while the class head still sees the obstacle
+does not undo the side it chose for it while that answer holds (`--middle-ahead`).
 """
 
 from __future__ import annotations
@@ -135,14 +136,13 @@ def decision_ahead(action: Action, threshold: float) -> bool:
     return probs is not None and probs[0] + probs[2] >= threshold
 
 
-def hold_lane(action: Action) -> tuple[float, float, Command]:
-    """Waiting for advice before a decision, the car keeps to its lane (the MIDDLE row of V)
-    rather than commit to the side its own class head guesses: the advice may say the other."""
+def value_row(action: Action, command: Command) -> tuple[float, float, Command]:
+    """Steering and throttle from V's row for `command` (a policy without V: its own)."""
     values = getattr(action, "values", None)
     if values is None:
         return action.steering, action.throttle, action.command
-    steering, throttle = values[Command.MIDDLE.row]
-    return steering, throttle, Command.MIDDLE
+    steering, throttle = values[command.row]
+    return steering, throttle, command
 
 
 def apply_limits(
@@ -299,9 +299,17 @@ class ControlLoop:
         ahead = decision_ahead(action, self.settings.decision_threshold)
         # Waiting is for advice that can come: a car without an advisor drives on its own head.
         waiting = ahead and mode is Mode.FALLBACK and self.link is not None and self._advise_ns > 0
-        steering, throttle, command = (
-            hold_lane(action) if waiting else (action.steering, action.throttle, action.command)
-        )
+        steering, throttle, command = action.steering, action.throttle, action.command
+        if waiting:
+            # The car keeps to its lane (V's MIDDLE row) rather than commit to the side its
+            # own class head guesses: the advice may say the other.
+            steering, throttle, command = value_row(action, Command.MIDDLE)
+        elif instruction is Command.MIDDLE and ahead and self.settings.middle_ahead == "keep-side":
+            # A MIDDLE while the policy still sees the obstacle does not undo the side chosen
+            # for it: a VLM misreads a scene in runs, and straight on is into the obstacle.
+            side = self.cache.side(inputs.odometer_m)
+            if side is not None:
+                steering, throttle, command = value_row(action, side.command)
         steering, throttle = apply_limits(
             steering,
             throttle,

@@ -171,12 +171,13 @@ class InstructionCache:
         # how long answers take (capture to arrival, smoothed), to spread frames in flight
         self.answer_latency_ns: float | None = None
         self._held: Held | None = None
+        self._side: Held | None = None  # the newest LEFT / RIGHT held, for `side()`
         self._logged_causes: set[str] = set()
 
     def clear(self) -> None:
         """Forget the instruction in use and the frames in flight (a new episode); counters
         stay, and answers to the frames of earlier episodes are still known as late."""
-        self._held = None
+        self._held = self._side = None
         self.sent.forget_all()
 
     def note_sent(self, seq: int, t_capture_ns: int, odometer_m: float = 0.0) -> None:
@@ -227,12 +228,21 @@ class InstructionCache:
                 instruction.command, seq, t_capture_ns, self.sent.odometer_at(seq, t_capture_ns),
                 self.reach_m if reach_m is None else reach_m,
             )  # fmt: skip
+            if instruction.command is not Command.MIDDLE:
+                self._side = self._held
         return True
 
     def current(self, odometer_m: float = 0.0) -> Held | None:
         """The instruction in use at odometer reading `odometer_m`, or None when there is none,
         it is older than max age, or the car drove past where it holds."""
-        held = self._held
+        return self._usable(self._held, odometer_m)
+
+    def side(self, odometer_m: float) -> Held | None:
+        """The newest LEFT or RIGHT instruction, while still usable: the side a MIDDLE must not
+        undo while the car still sees the obstacle (ControlLoop.step)."""
+        return self._usable(self._side, odometer_m)
+
+    def _usable(self, held: Held | None, odometer_m: float) -> Held | None:
         if (
             held is None
             or held.age_ns(self.clock.now_ns()) > self.max_age_ns

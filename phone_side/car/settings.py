@@ -4,8 +4,12 @@ and the trial settings are all built from `DriveSettings` (its table is in docs/
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from shared import setting
+
+# What an advisor's MIDDLE does while the policy sees a decision ahead (docs/car.md).
+MiddleAhead = Literal["keep-side", "follow"]
 
 # Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
 # so a late tick harms nothing there and the stop is off.
@@ -41,6 +45,10 @@ class DriveSettings:
     decision_threshold: float = setting(
         0.5, "a decision is ahead when the policy's class head gives LEFT + RIGHT this much",
         metavar="P",
+    )  # fmt: skip
+    middle_ahead: MiddleAhead = setting(
+        "keep-side", "an advisor's MIDDLE while the policy sees a decision ahead: keep-side "
+        "drives on the newest LEFT / RIGHT still held (a misread obstacle), follow obeys it",
     )  # fmt: skip
     wait_throttle_scale: float = setting(
         0.25, "throttle factor while a decision is ahead and no usable instruction is held",

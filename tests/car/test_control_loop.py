@@ -275,3 +275,30 @@ def test_frames_in_flight_are_spread_over_the_answer_time() -> None:
     assert 3 <= len(sent) <= 5
     gaps_s = [(b.t_capture_ns - a.t_capture_ns) / 1e9 for a, b in itertools.pairwise(sent)]
     assert min(gaps_s) >= 0.5 - TICK_S, f"frames went in a burst: {gaps_s}"
+
+
+@pytest.mark.parametrize("middle_ahead", ["keep-side", "follow"])
+def test_a_middle_while_the_obstacle_is_still_seen_keeps_the_side(middle_ahead: str) -> None:
+    rig = Rig(DECISION, max_age_s=30.0, advice_reach_m=2.0, middle_ahead=middle_ahead)
+    rig.tick()
+    rig.link.answer(rig.link.frames[-1], Command.RIGHT)
+    assert rig.tick().decision.command is Command.RIGHT
+    while len(rig.link.frames) < 2:  # the next frame sent
+        rig.tick()
+    rig.link.answer(rig.link.frames[-1], Command.MIDDLE)  # a misreading of the same obstacle
+    report = rig.tick()
+    assert report.decision.mode is Mode.ADVISED and report.held is not None
+    assert report.held.command is Command.MIDDLE
+    kept = Command.RIGHT if middle_ahead == "keep-side" else Command.MIDDLE
+    assert report.decision.command is kept
+    assert report.decision.steering == rig.policy.steering[kept]
+    rig.policy.probs = NO_DECISION  # the obstacle is out of sight: MIDDLE is obeyed
+    assert rig.tick().decision.command is Command.MIDDLE
+    rig.policy.probs = DECISION
+    for _ in range(120):  # 4 s at 0.8 m/s: past the side's 2 m reach; MIDDLE still fresh
+        sent = len(rig.link.frames)
+        rig.tick()
+        if len(rig.link.frames) > sent:
+            rig.link.answer(rig.link.frames[-1], Command.MIDDLE)
+    assert rig.loop.cache.side(rig.loop.odometer.distance_m()) is None
+    assert rig.tick().decision.command is Command.MIDDLE
