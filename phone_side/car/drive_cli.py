@@ -19,6 +19,7 @@ from phone_side.car.async_logging import queued_logging
 from phone_side.car.control_loop import ControlLoop, Policy, TickReport
 from phone_side.car.platforms import Platform, PlatformKind, add_platform_args, build_platform
 from phone_side.car.recorder import Recorder
+from phone_side.car.rerun_view import RerunView, add_rerun_arg, rerun_view
 from phone_side.car.settings import DriveSettings
 from shared import (
     DEFAULT_PREFIX,
@@ -65,6 +66,7 @@ def register(
         "--label", type=Command, choices=list(Command), default=Command.MIDDLE,
         help="route label of recorded routes",
     )  # fmt: skip
+    add_rerun_arg(parser)
     add_session_args(parser, mode="peer")
     parser.set_defaults(func=run)
 
@@ -246,10 +248,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         policy = load_policy(settings)
         with queued_logging(), contextlib.ExitStack() as stack:
+            view = stack.enter_context(rerun_view(args.rerun, name=f"drive {args.vehicle}"))
             loop, platform, recorder = open_car(
                 stack, args, settings, clock, policy, advise=advise, record=args.record
             )
-            drive(loop, platform, args, recorder, stack.enter_context(stop_on_signals()))
+            stop = stack.enter_context(stop_on_signals())
+            drive(loop, platform, args, recorder, stop, view)
     # One clear line for what a user can fix: a camera, a port, a model file, a scenario.
     except (CodriverError, OSError) as err:
         print(f"codriver-car drive: error: {err}")
@@ -301,10 +305,12 @@ def drive(
     args: argparse.Namespace,
     recorder: RouteRecorder | None,
     stop: threading.Event,
+    view: RerunView | None = None,
 ) -> None:
+    """Drive until stopped (a real car) or through the episodes (a simulator, a route each);
+    the recorder and the view see every tick."""
     hooks: list[Callable[[TickReport], None]] = [StatusLog(loop)]
-    if recorder is not None:
-        hooks.append(recorder)
+    hooks += [log for log in (recorder, view) if log is not None]
     if isinstance(loop.link, ZenohLink) and loop.settings.advise_hz > 0:
         hooks.append(AdvisorWatch(loop.link, dialled(args)))
 

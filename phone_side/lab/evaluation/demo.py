@@ -3,19 +3,24 @@
 Starts `codriver-server` (the embedded weight-free `vision` advisor) as a separate process,
 drives the simulated car through a scenario over zenoh with the shipped policy, prints the
 dashboard URL, and at the end prints the outcome and writes an animated GIF of the camera view
-with the instruction overlaid and a top-down plot of the path.
+with the instruction overlaid and a top-down plot of the path. `--rerun` also shows the drive
+live in the Rerun viewer (or saves it as an .rrd file), the scenario's map under the path.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import math
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from phone_side.car.rerun_view import add_rerun_arg, is_url, rerun_view
 from phone_side.car.settings import DriveSettings
 from shared import CodriverError, Command, Mode, add_setting_args, given_settings
 
@@ -25,6 +30,7 @@ if TYPE_CHECKING:
     from phone_side.car.control_loop import TickReport
     from phone_side.car.policy.inference import DrivingPolicy
     from phone_side.car.policy.onnx_inference import OnnxPolicy
+    from phone_side.car.rerun_view import RerunView
     from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
     from phone_side.lab.sim.scenario import Scenario
 
@@ -47,6 +53,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add("--out", type=Path, default=Path("runs/demo"), help="where the GIF and plot go")
     add("--http-port", type=int, default=0, help="dashboard port (0: a free one)")
     add("--max-seconds", type=float, help="stop after this many seconds (the scenario's timeout)")
+    add_rerun_arg(parser)
     add_setting_args(parser.add_argument_group("car"), DriveSettings)
     parser.set_defaults(func=run)
 
@@ -88,11 +95,15 @@ def run(args: argparse.Namespace) -> int:
     server_args = ["--backend", args.backend, "--listen", endpoint,
                    "--http", f"127.0.0.1:{http_port}", "--server-id", "demo",
                    "--log-level", "WARNING"]  # fmt: skip
-    try:
-        with ServerProcess(server_args) as server:
+    name = f"demo {scenario.name} seed {args.seed}"
+    try:  # the view first: without rerun-sdk, one line and no advisor started
+        with (
+            rerun_view(args.rerun, name=name) as view,
+            ServerProcess(server_args) as server,
+        ):
             print(f"advisor: codriver-server pid {server.pid}, backend {args.backend}")
             print(f"dashboard: http://127.0.0.1:{http_port}/")
-            recording, outcome = _drive(args, settings, scenario, policy, endpoint)
+            recording, outcome = _drive(args, settings, scenario, policy, endpoint, view)
     except KeyboardInterrupt:
         print("demo interrupted; the advisor process was stopped")
         return 130
@@ -109,6 +120,7 @@ def _drive(
     scenario: Scenario,
     policy: DrivingPolicy | OnnxPolicy,
     endpoint: str,
+    view: RerunView | None = None,
 ) -> tuple[Recording, Outcome | None]:
     from phone_side.car.advisor_link import ZenohLink
     from phone_side.car.control_loop import ControlLoop
@@ -134,6 +146,8 @@ def _drive(
             clock=clock, link=link, odometer=platform.odometer, stepped=True,
         )  # fmt: skip
         platform.reset(args.seed)
+        if view is not None:
+            log_scenario(view, scenario)
         recording = Recording()
 
         def on_tick(report: TickReport) -> None:
@@ -156,6 +170,8 @@ def _drive(
         def on_tick_with_progress(report: TickReport) -> None:
             on_tick(report)
             progress(report, recording)
+            if view is not None:
+                view(report)
 
         loop.run(
             threading.Event(),
@@ -240,6 +256,74 @@ def _report(
     plot = args.out / f"{args.scenario}-path.png"
     _plot_path(plot, args, recording, f"{kind} after {t_s:.1f} s, advised {advised:.0%}")
     print(f"top-down path: {plot}")
+    if args.rerun is not None:
+        print(f"rerun: {_rerun_where(args.rerun)}")
+
+
+def _rerun_where(target: str) -> str:
+    if target == "spawn" or is_url(target):
+        return f"streamed to the viewer{'' if target == 'spawn' else f' at {target}'}"
+    path = Path(target)
+    size = f" ({path.stat().st_size / 1e6:.1f} MB)" if path.exists() else ""
+    return f"recording {path}{size}; open it with `rerun {path}`"
+
+
+def _rgb(color: Sequence[float]) -> tuple[int, int, int]:
+    red, green, blue = (round(255 * min(1.0, max(0.0, c))) for c in color[:3])
+    return red, green, blue
+
+
+def scenario_strips(
+    scenario: Scenario,
+) -> tuple[list[list[tuple[float, float]]], list[tuple[int, int, int]]]:
+    """The scenario from above as polylines and their colours, as draw_map draws it: walls,
+    doors, obstacles (at their start; a moving one's path too) and the goal line."""
+    hallway = scenario.hallway
+    strips: list[list[tuple[float, float]]] = []
+    colors: list[tuple[int, int, int]] = []
+
+    def add(points: Sequence[tuple[float, float]], color: tuple[int, int, int]) -> None:
+        strips.append(list(points))
+        colors.append(color)
+
+    black = (0, 0, 0)
+    for section, x0, x1 in hallway.section_ends_m():
+        for y in (section.left_y_m, section.right_y_m):
+            add([(x0, y), (x1, y)], black)
+    for (a, _, x_s), (b, _, _) in itertools.pairwise(hallway.section_ends_m()):
+        for ya, yb in ((a.left_y_m, b.left_y_m), (a.right_y_m, b.right_y_m)):
+            add([(x_s, ya), (x_s, yb)], black)
+    for door in hallway.doors:
+        section = hallway.section_at(door.x_m)
+        y = section.left_y_m if door.side == "left" else section.right_y_m
+        add([(door.x_m - door.width_m / 2, y), (door.x_m + door.width_m / 2, y)], _rgb(door.color))
+    for o in scenario.obstacles:
+        color = _rgb(o.color)
+        if o.motion is not None:
+            add([(o.x_m, o.y_m), *o.motion.waypoints], color)
+        if o.shape == "round":
+            corners = [
+                (o.x_m + o.radius_m * math.cos(a), o.y_m + o.radius_m * math.sin(a))
+                for a in np.linspace(0.0, 2 * math.pi, 25)
+            ]
+        else:
+            cos, sin = math.cos(math.radians(o.yaw_deg)), math.sin(math.radians(o.yaw_deg))
+            half_l, half_w = o.length_m / 2, o.width_m / 2
+            corners = [
+                (o.x_m + cos * u - sin * v, o.y_m + sin * u + cos * v)
+                for u, v in ((half_l, half_w), (half_l, -half_w), (-half_l, -half_w),
+                             (-half_l, half_w), (half_l, half_w))
+            ]  # fmt: skip
+        add(corners, color)
+    right_y, left_y = hallway.walls_over(scenario.goal_x_m, scenario.goal_x_m)
+    add([(scenario.goal_x_m, right_y), (scenario.goal_x_m, left_y)], (40, 160, 40))
+    return strips, colors
+
+
+def log_scenario(view: RerunView, scenario: Scenario) -> None:
+    """The scenario's map under the view's path (static: drawn once)."""
+    strips, colors = scenario_strips(scenario)
+    view.log_map(strips, colors)
 
 
 def write_gif(path: Path, frames: list[np.ndarray], frame_ms: float) -> int:

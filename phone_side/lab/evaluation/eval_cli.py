@@ -2,6 +2,7 @@
 
 codriver-car eval --scenario zigzag --trials 30 --advisor server --backend oracle
 codriver-car eval --suite paper --out runs/paper
+codriver-car eval --scenario zigzag --trials 3 --rerun runs/rerun   # one .rrd per trial
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from phone_side.car.rerun_view import SPAWN, add_rerun_arg, is_url, require_rerun, spawn_viewer
 from phone_side.car.settings import DriveSettings
 from phone_side.lab.evaluation.settings import TrialSettings
 from shared import CodriverError, SessionConfig, add_setting_args
@@ -103,6 +105,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "tuning: settings.png)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_rerun_arg(parser, per_trial=True)
     parser.set_defaults(func=run)
 
 
@@ -114,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
         print("codriver-car eval: error: --trials and --workers must be >= 1")
         return 2
     try:
+        if args.rerun is not None:
+            require_rerun()  # one line, before a server or a worker starts
         if args.suite is None:
             batches = [single_batch(args)]
             _warn_if_stale_on_arrival(batches[0].settings)
@@ -224,16 +229,34 @@ def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResul
             if journal is not None:
                 journal.append(pending[position][1], result)
 
+        rerun = _rerun_target(args.rerun, total)
         with tqdm(total=total, unit="trial", disable=args.no_progress) as progress:
             fresh = run_batches(
                 [(batch.settings, seeds) for _, batch, seeds in pending],
                 session=session,
                 workers=max(1, min(args.workers, total)),
                 on_result=record,
+                names=[batch.name for _, batch, _ in pending],
+                rerun=rerun,
             )
         for (index, _, _), batch_results in zip(pending, fresh, strict=True):
             results[index] = _by_seed([*results[index], *batch_results])
         return results
+
+
+def _rerun_target(rerun: str | None, trials: int) -> str | None:
+    """What the workers record to: a viewer's URL (spawned here for `--rerun` alone, so every
+    worker streams to the same one) or the directory for the .rrd files, made here."""
+    if rerun is None or not trials:
+        return None
+    if rerun == SPAWN:
+        rerun = spawn_viewer()
+    if is_url(rerun):
+        print(f"rerun: {trials} trials, a recording each, streamed to {rerun}")
+    else:
+        Path(rerun).mkdir(parents=True, exist_ok=True)
+        print(f"rerun: {trials} trials, an .rrd file each, into {rerun}")
+    return rerun
 
 
 def server_flags(args: argparse.Namespace) -> list[str]:

@@ -45,6 +45,7 @@ class Driver:
         driving = settings.driving
         self.tick_ns = round(1e9 / driving.rate_hz)
         scenario = load_scenario(settings.scenario)
+        self.scenario = scenario
         self.max_ticks = int((scenario.timeout_s + 1.0) * driving.rate_hz)
         policy = load_policy(driving.policy, threads=driving.threads)
         rig = rig_for_profile(policy.profile.name)  # the camera the policy was trained for
@@ -85,7 +86,7 @@ class Driver:
         )
 
     def run(self, seed: int, on_tick: Callable[[TickReport], None] | None = None) -> TrialResult:
-        """One episode from `seed`; `on_tick` sees every tick (the demo draws from it)."""
+        """One episode from `seed`; `on_tick` sees every tick (a live view, `--rerun`)."""
         self.platform.reset(seed)
         self.loop.reset()
         if self.gate is not None:
