@@ -134,18 +134,16 @@ class RouteRecorder(Protocol):
     def __call__(self, report: TickReport) -> None: ...
 
 
-def open_recorder(
-    path: str, *, vehicle: str, camera_profile: str, teleop: bool, jpeg_quality: int = 90
-) -> RouteRecorder:
-    """An MCAP log when `path` ends in .mcap, else a dataset recorder into the folder."""
+def open_recorder(path: str, *, vehicle: str, camera_profile: str, teleop: bool) -> RouteRecorder:
+    """An MCAP log when `path` ends in .mcap, else a dataset recorder into the folder (both
+    at their own JPEG quality, 90: recordings are kept for training and judging, unlike the
+    frames to the advisor at `--jpeg-quality`)."""
     if path.endswith(".mcap"):
         from phone_side.car.mcap_log import McapLog
 
-        return McapLog(
-            path, vehicle=vehicle, camera_profile=camera_profile,
-            commands="teleop" if teleop else "policy", jpeg_quality=jpeg_quality,
-        )  # fmt: skip
-    return Recorder(path, camera_profile=camera_profile, jpeg_quality=jpeg_quality)
+        commands = "teleop" if teleop else "policy"
+        return McapLog(path, vehicle=vehicle, camera_profile=camera_profile, commands=commands)
+    return Recorder(path, camera_profile=camera_profile)
 
 
 class StatusLog:
@@ -281,9 +279,8 @@ def open_car(
     recorder = None
     if record is not None:
         recorder = open_recorder(
-            record, vehicle=args.vehicle, camera_profile=platform.camera_profile, teleop=teleop,
-            jpeg_quality=settings.jpeg_quality,
-        )  # fmt: skip
+            record, vehicle=args.vehicle, camera_profile=platform.camera_profile, teleop=teleop
+        )
         stack.callback(recorder.close)
     loop = ControlLoop(
         settings,

@@ -51,12 +51,18 @@ _MAYBE_COMMAND = {"type": ["string", "null"], "enum": [*(c.value for c in Comman
 
 
 def _object(title: str, description: str, **properties: Any) -> dict[str, Any]:
+    """A schema as Foxglove publishes theirs: every field described, none required."""
     return {
         "title": title,
         "description": description,
         "type": "object",
         "properties": properties,
     }
+
+
+def _ours(title: str, description: str, **properties: Any) -> dict[str, Any]:
+    """One of codriver's schemas: every field is always written, so each is required."""
+    return {**_object(title, description, **properties), "required": list(properties)}
 
 
 def _xyz(*names: str) -> dict[str, Any]:
@@ -75,7 +81,7 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "/camera/meta": (
         "codriver.FrameMeta",
-        _object(
+        _ours(
             "codriver.FrameMeta", "The camera frame's index and, in the simulator, ground truth",
             frame_index={"type": "integer"}, t_capture_ns={"type": "integer"},
             meta={"type": ["object", "null"]},
@@ -83,10 +89,10 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "/controls": (
         "codriver.Controls",
-        _object(
+        _ours(
             "codriver.Controls", "What the car applied this tick, and where its command came from",
             mode={"type": "string"}, steering=_NUMBER, throttle=_NUMBER, command=_MAYBE_COMMAND,
-            source={"type": "string", "enum": ["advisor", "policy", "stopped"]},
+            source={"type": "string", "enum": ["advisor", "policy", "teleop", "stopped"]},
             decision_ahead={"type": "boolean"}, waiting={"type": "boolean"},
             instruction_age_s=_MAYBE_NUMBER, advice_frame_seq={"type": ["integer", "null"]},
             stop_reasons={"type": "array", "items": {"type": "string"}},
@@ -94,7 +100,7 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "/advisor/instruction": (
         "codriver.Instruction",
-        _object(
+        _ours(
             "codriver.Instruction", "An advisor's answer the car accepted, with its reasoning",
             frame_seq={"type": "integer"}, t_capture_ns={"type": "integer"},
             command=_MAYBE_COMMAND, confidence=_MAYBE_NUMBER, backend={"type": "string"},
@@ -104,7 +110,7 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "/telemetry": (
         "codriver.Telemetry",
-        _object(
+        _ours(
             "codriver.Telemetry", "The car's telemetry message, as sent to the advisor",
             mode={"type": "string"}, steering=_NUMBER, throttle=_NUMBER, command=_MAYBE_COMMAND,
             instruction_age_s=_MAYBE_NUMBER, loop_hz=_NUMBER,
@@ -112,7 +118,7 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "/odometry": (
         "codriver.Odometry",
-        _object("codriver.Odometry", "Distance driven (odometer)", distance_m=_NUMBER),
+        _ours("codriver.Odometry", "Distance driven (odometer)", distance_m=_NUMBER),
     ),
     "/pose": (
         "foxglove.PoseInFrame",
@@ -129,7 +135,7 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "/route": (
         "codriver.Route",
-        _object(
+        _ours(
             "codriver.Route", "A recorded route starts or ends",
             event={"type": "string", "enum": ["start", "stop"]}, route_id={"type": "string"},
             label={"type": "string", "enum": [c.value for c in Command]},
@@ -143,8 +149,11 @@ def _time(t_ns: int) -> dict[str, int]:
     return {"sec": sec, "nsec": nsec}
 
 
-def tick_messages(report: TickReport, jpeg_quality: int) -> list[tuple[str, int, dict[str, Any]]]:
-    """The (topic, log time ns, message) of one tick, in the schemas above."""
+def tick_messages(
+    report: TickReport, jpeg_quality: int, commands: str = "policy"
+) -> list[tuple[str, int, dict[str, Any]]]:
+    """The (topic, log time ns, message) of one tick, in the schemas above; `commands` names
+    who drives when the car is not advised (McapLog)."""
     out: list[tuple[str, int, dict[str, Any]]] = []
     frame = report.frame
     if frame is not None:
@@ -156,7 +165,7 @@ def tick_messages(report: TickReport, jpeg_quality: int) -> list[tuple[str, int,
         out.append(("/camera/meta", t_ns, meta))
         if frame.meta is not None and "x_m" in frame.meta:
             out.append(("/pose", t_ns, _pose(t_ns, frame.meta)))
-    out.append(("/controls", report.t_ns, _controls(report)))
+    out.append(("/controls", report.t_ns, _controls(report, commands)))
     out.append(("/odometry", report.t_ns, {"distance_m": report.odometer_m}))
     for answer in report.answers:
         out.append(("/advisor/instruction", report.t_ns, _answer(answer, report.t_ns)))
@@ -177,14 +186,15 @@ def _pose(t_ns: int, meta: dict[str, Any]) -> dict[str, Any]:
     return {"timestamp": _time(t_ns), "frame_id": "hallway", "pose": pose}
 
 
-def _controls(report: TickReport) -> dict[str, Any]:
+def _controls(report: TickReport, commands: str) -> dict[str, Any]:
     d = report.decision
+    own = "teleop" if commands == "teleop" else "policy"
     return {
         "mode": d.mode.value,
         "steering": d.steering,
         "throttle": d.throttle,
         "command": _value(d.command),
-        "source": {Mode.ADVISED: "advisor", Mode.FALLBACK: "policy"}.get(d.mode, "stopped"),
+        "source": {Mode.ADVISED: "advisor", Mode.FALLBACK: own}.get(d.mode, "stopped"),
         "decision_ahead": d.decision_ahead,
         "waiting": d.waiting,
         "instruction_age_s": report.instruction_age_s,
@@ -229,13 +239,15 @@ class McapLog:
         commands: str,
         jpeg_quality: int = 90,
         queue_ticks: int = 60,
+        chunk_bytes: int = 1 << 20,
     ) -> None:
         if commands not in COMMANDERS:
             raise ValueError(f"commands must be one of {COMMANDERS}, got {commands!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("xb")  # no silent overwrite
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        # A crash loses the chunk being filled (about 5 s of a drive at 1 MB).
+        self._writer = Writer(self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="codriver")
         self._channels: dict[str, int] = {}
         for topic, (name, schema) in SCHEMAS.items():
@@ -248,6 +260,8 @@ class McapLog:
             {"vehicle": vehicle, "camera_profile": camera_profile, "commands": commands},
         )
         self.jpeg_quality = jpeg_quality
+        self.commands = commands
+        self.failed: str | None = None  # why the writer stopped, if it did
         self._queue: queue.Queue[TickReport | tuple[str, str, Command] | None] = queue.Queue()
         self._queue_ticks = queue_ticks
         self._route: tuple[str, Command] | None = None  # the route being recorded
@@ -283,34 +297,56 @@ class McapLog:
         """Queue one tick of the current route; never blocks (drops when the disk lags)."""
         if self._route is None:
             return
-        if self._queue.qsize() >= self._queue_ticks:
+        if self.failed is not None or self._queue.qsize() >= self._queue_ticks:
             self.ticks_dropped += 1
             return
         self._queue.put(report)
 
     def close(self) -> None:
-        """Finish the route, write the index and statistics, close the file."""
+        """Finish the route, write the index and statistics, close the file (left without
+        its index if the writer failed or is stuck: readers can still scan it)."""
         self.stop_route()
         self._queue.put(None)
         self._worker.join(timeout=30.0)
-        self._writer.finish()  # type: ignore[no-untyped-call]  # mcap leaves finish() unannotated
-        self._file.close()
+        try:
+            if self._worker.is_alive():
+                log.error("%s: the writer is stuck; the file is left without its index", self.path)
+            elif self.failed is None:
+                self._writer.finish()  # type: ignore[no-untyped-call]  # unannotated in mcap
+        finally:
+            self._file.close()
         written = sum(self.messages_written.values())
         log.info("wrote %s: %d messages, %d ticks dropped", self.path, written, self.ticks_dropped)
 
     def _write_forever(self) -> None:
+        try:
+            self._write_items()
+        except Exception as err:  # a full disk, a meta value JSON cannot hold: stop, say why
+            self.failed = f"{type(err).__name__}: {err}"
+            log.error("%s: recording stopped: %s", self.path, self.failed)
+
+    def _write_items(self) -> None:
+        start: dict[str, Any] | None = None  # a route's start, stamped with its first tick
         while (item := self._queue.get()) is not None:
             if isinstance(item, tuple):
                 event, route_id, label = item
                 route = {"event": event, "route_id": route_id, "label": label.value}
-                self._write("/route", self._last_t_ns, route)
+                if event == "start":
+                    start = route
+                elif start is None:  # a route with ticks: its end, at its last tick
+                    self._write("/route", self._last_t_ns, route)
+                else:  # a route without a tick holds nothing: neither end is written
+                    start = None
                 continue
             try:
-                messages = tick_messages(item, self.jpeg_quality)
+                messages = tick_messages(item, self.jpeg_quality, self.commands)
             except ValueError as err:  # a frame the JPEG codec refuses
                 self.ticks_dropped += 1
                 log.debug("tick not recorded: %s", err)
                 continue
+            if start is not None:
+                self._write("/route", min(t_ns for _, t_ns, _ in messages), start)
+                start = None
             for topic, t_ns, message in messages:
                 self._write(topic, t_ns, message)
 

@@ -274,7 +274,8 @@ class RerunView:
         if self._closed:
             return
         self._closed = True
-        self._queue.put(_CLOSE)
+        with contextlib.suppress(queue.Full):  # a sender stuck in rerun: the join times out
+            self._queue.put(_CLOSE, timeout=CLOSE_TIMEOUT_S)
         self._wake.set()
         self._thread.join(timeout=CLOSE_TIMEOUT_S)
         if self._thread.is_alive():

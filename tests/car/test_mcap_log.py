@@ -6,6 +6,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import json
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,10 @@ from shared import Command, ManualClock, decode_jpeg
 from tests.car.helpers import VEHICLE, FakeCamera, FakeLink, FakePolicy, RecordingActuator
 
 TICKS = 40
+# Foxglove finds its panels' messages by these names; ours are codriver.*.
+FOXGLOVE = {"/camera": "foxglove.CompressedImage", "/pose": "foxglove.PoseInFrame"}
+TOPICS = {"/camera", "/camera/meta", "/controls", "/advisor/instruction", "/telemetry",
+          "/odometry", "/pose", "/route"}  # fmt: skip
 
 
 def read_back(path: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
@@ -31,6 +36,12 @@ def read_back(path: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
+        assert {c.topic for c in summary.channels.values()} == TOPICS  # even those unused
+        for channel in summary.channels.values():
+            name = summary.schemas[channel.schema_id].name
+            assert name == FOXGLOVE.get(channel.topic, name) and name.startswith(
+                "foxglove." if channel.topic in FOXGLOVE else "codriver."
+            )
         (metadata,) = [m.metadata for m in reader.iter_metadata() if m.name == "codriver"]
         counts = {
             summary.channels[c].topic: n
@@ -45,6 +56,10 @@ def read_back(path: Path) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]
             assert message.log_time == message.publish_time
             by_topic.setdefault(channel.topic, []).append(decoded)
     assert counts == {topic: len(messages) for topic, messages in by_topic.items()}
+    if by_topic:  # the file's time span is the drive's: no message stamped before it
+        assert summary.statistics.message_start_time == min(
+            f["t_capture_ns"] for f in by_topic["/camera/meta"]
+        )
     return dict(metadata), by_topic
 
 
@@ -96,6 +111,7 @@ def test_a_drive_writes_every_channel_with_its_schema(tmp_path: Path) -> None:
     assert counts["/telemetry"] >= 1 and "/pose" not in counts  # no pose off the simulator
     assert log.ticks_dropped == 0
     image = topics["/camera"][5]
+    assert set(image) == {"timestamp", "frame_id", "data", "format"}  # Foxglove's fields
     assert image["format"] == "jpeg" and image["frame_id"] == "camera"
     assert decode_jpeg(base64.b64decode(image["data"])).shape == (160, 320, 3)
     answers = topics["/advisor/instruction"]
@@ -155,3 +171,55 @@ def test_an_existing_file_is_not_overwritten(tmp_path: Path) -> None:
     assert path.read_bytes() == b"precious"
     with pytest.raises(ValueError, match="commands must be one of"):
         McapLog(tmp_path / "new.mcap", vehicle=VEHICLE, camera_profile="sim", commands="me")
+
+
+def test_a_teleop_recording_says_the_operator_drove(tmp_path: Path) -> None:
+    path = tmp_path / "teleop.mcap"
+    clock = ManualClock(1_000_000_000)
+    camera = FakeCamera(clock)
+    loop = ControlLoop(
+        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
+        policy=FakePolicy(), clock=clock,
+    )  # fmt: skip
+    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="teleop")
+    log.start_route(Command.RIGHT)
+    for _ in range(3):
+        camera.capture()
+        log(loop.tick())
+        clock.advance_s(1 / 30)
+    log.close()
+    _, topics = read_back(path)
+    assert {c["source"] for c in topics["/controls"]} == {"teleop"}
+
+
+class FullDisk(McapLog):
+    """A writer whose second message finds the disk full."""
+
+    writes = 0
+
+    def _write(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
+        self.writes += 1
+        if self.writes == 2:
+            raise OSError(28, "No space left on device")
+        super()._write(topic, t_ns, message)
+
+
+def test_a_write_error_stops_the_recording_with_a_line_and_the_drive_goes_on(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    clock = ManualClock(1_000_000_000)
+    camera = FakeCamera(clock)
+    loop = ControlLoop(
+        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
+        policy=FakePolicy(), clock=clock,
+    )  # fmt: skip
+    log = FullDisk(tmp_path / "full.mcap", vehicle=VEHICLE, camera_profile="sim", commands="policy")
+    log.start_route(Command.LEFT)
+    for _ in range(10):
+        camera.capture()
+        log(loop.tick())
+        clock.advance_s(1 / 30)
+        time.sleep(0.01)
+    log.close()  # returns, and closes the file
+    assert log.failed == "OSError: [Errno 28] No space left on device"
+    assert log.ticks_dropped >= 1 and any("recording stopped" in m for m in caplog.messages)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from phone_side.lab.judging.recordings import RecordedFrame, RecordingError, rea
 from phone_side.lab.sim.hallway_sim import HallwaySim
 from phone_side.lab.sim.platform import SimPlatform
 from phone_side.lab.sim.scenario import LIGHTING_PRESETS
-from shared import Command, ManualClock, encode_jpeg
+from shared import CodriverError, Command, ManualClock, encode_jpeg
 from tests.car.helpers import VEHICLE, FakeCamera, FakeLink, FakePolicy, RecordingActuator
 
 TICKS = 30
@@ -51,7 +52,9 @@ def record_sim(path: Path, lighting: str, ticks: int = TICKS) -> Path:
     return path
 
 
-def record_off_sim(path: Path, commands: str, label: Command = Command.LEFT) -> Path:
+def record_off_sim(
+    path: Path, commands: str, label: Command = Command.LEFT, ticks: int = 6, **log_options: Any
+) -> Path:
     """A drive off the simulator: frames without meta, in one route labelled `label`."""
     clock = ManualClock(1_000_000_000)
     camera = FakeCamera(clock, shape=(160, 320))
@@ -59,10 +62,10 @@ def record_off_sim(path: Path, commands: str, label: Command = Command.LEFT) -> 
         DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
         policy=FakePolicy(), clock=clock,
     )  # fmt: skip
-    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands=commands)
+    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands=commands, **log_options)
     log(loop.tick())  # before the route: not recorded
     log.start_route(label)
-    for _ in range(6):
+    for _ in range(ticks):
         camera.capture()
         log(loop.tick())
         clock.advance_s(1 / 30)
@@ -140,6 +143,11 @@ def test_bad_recordings_and_flags_are_one_clear_line(
     assert "--every and --max-frames must be >= 1" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["judge", str(corrupt), "--advisor", "name="])
+    teleop = str(record_off_sim(tmp_path / "t.mcap", "teleop"))
+    assert main(["judge", teleop, "--advisor", "typo=--backend visoin"]) == 2
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.startswith("codriver-car judge: error: codriver-server exited at start (code 2)")
+    assert "invalid choice: 'visoin'" in line
 
 
 def test_advisor_specs() -> None:
@@ -169,3 +177,25 @@ def test_an_answer_that_never_comes_is_a_timeout_without_direction() -> None:
     verdict = asker.ask(RecordedFrame("r", 0, 1, jpeg, Command.LEFT, None), None)
     assert verdict.answer is None and verdict.latency_s is None and not verdict.right
     assert [job.seq for job in link.frames] == [1]
+
+
+def test_an_advisor_that_dies_stops_the_judging_at_once() -> None:
+    asker = Asker(SilentLink(), timeout_s=60.0, alive=lambda: False)
+    jpeg = encode_jpeg(np.zeros((16, 32, 3), np.uint8), 90)
+    with pytest.raises(CodriverError, match="the advisor went away at frame 0 of r"):
+        asker.ask(RecordedFrame("r", 0, 1, jpeg, Command.LEFT, None), None)
+
+
+def test_a_recording_cut_short_is_read_up_to_the_cut(tmp_path: Path) -> None:
+    path = record_off_sim(tmp_path / "cut.mcap", "teleop", ticks=60, chunk_bytes=4096)
+    whole = read_recording(path)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) * 2 // 3])  # a crash: no summary, no footer
+    cut = read_recording(path)
+    assert 0 < len(cut.frames) < len(whole.frames) == 60
+    assert cut.labels == "teleop" and [f.t_capture_ns for f in cut.frames] == [
+        f.t_capture_ns for f in whole.frames[: len(cut.frames)]
+    ]
+    path.write_bytes(data[:40])  # the header only
+    with pytest.raises(RecordingError, match="not a codriver recording"):
+        read_recording(path)

@@ -517,3 +517,13 @@ def test_cli_export_and_import(
     assert main(["export-lerobot", str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 2
     (line,) = capsys.readouterr().out.strip().splitlines()
     assert line.startswith("codriver-car export-lerobot: error: dataset folder not found")
+
+
+def test_a_route_without_frames_is_no_episode(made: dict[str, Any], tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    shutil.copytree(made["base"] / "src", src)
+    with RouteWriter(src, "zz-empty", label=Command.LEFT, source="car", camera_profile="sim"):
+        pass  # a route started and stopped at once
+    report = export_lerobot(src, tmp_path / "le")
+    assert (report.episodes, report.skipped_empty) == (3, 1)
+    assert "0 incomplete and 1 empty routes skipped" in report.summary()

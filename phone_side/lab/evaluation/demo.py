@@ -10,10 +10,7 @@ live in the Rerun viewer (or saves it as an .rrd file), the scenario's map under
 from __future__ import annotations
 
 import argparse
-import itertools
-import math
 import threading
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -127,6 +124,7 @@ def _drive(
     from phone_side.lab.evaluation.trial import wait_for
     from phone_side.lab.sim.camera import rig_for_profile
     from phone_side.lab.sim.hallway_sim import HallwaySim
+    from phone_side.lab.sim.map_lines import rerun_map
     from phone_side.lab.sim.platform import SimPlatform
     from shared import MonotonicClock, SessionConfig, open_session
 
@@ -147,7 +145,7 @@ def _drive(
         )  # fmt: skip
         platform.reset(args.seed)
         if view is not None:
-            log_scenario(view, scenario)
+            view.log_map(*rerun_map(scenario))
         recording = Recording()
 
         def on_tick(report: TickReport) -> None:
@@ -266,64 +264,6 @@ def _rerun_where(target: str) -> str:
     path = Path(target)
     size = f" ({path.stat().st_size / 1e6:.1f} MB)" if path.exists() else ""
     return f"recording {path}{size}; open it with `rerun {path}`"
-
-
-def _rgb(color: Sequence[float]) -> tuple[int, int, int]:
-    red, green, blue = (round(255 * min(1.0, max(0.0, c))) for c in color[:3])
-    return red, green, blue
-
-
-def scenario_strips(
-    scenario: Scenario,
-) -> tuple[list[list[tuple[float, float]]], list[tuple[int, int, int]]]:
-    """The scenario from above as polylines and their colours, as draw_map draws it: walls,
-    doors, obstacles (at their start; a moving one's path too) and the goal line."""
-    hallway = scenario.hallway
-    strips: list[list[tuple[float, float]]] = []
-    colors: list[tuple[int, int, int]] = []
-
-    def add(points: Sequence[tuple[float, float]], color: tuple[int, int, int]) -> None:
-        strips.append(list(points))
-        colors.append(color)
-
-    black = (0, 0, 0)
-    for section, x0, x1 in hallway.section_ends_m():
-        for y in (section.left_y_m, section.right_y_m):
-            add([(x0, y), (x1, y)], black)
-    for (a, _, x_s), (b, _, _) in itertools.pairwise(hallway.section_ends_m()):
-        for ya, yb in ((a.left_y_m, b.left_y_m), (a.right_y_m, b.right_y_m)):
-            add([(x_s, ya), (x_s, yb)], black)
-    for door in hallway.doors:
-        section = hallway.section_at(door.x_m)
-        y = section.left_y_m if door.side == "left" else section.right_y_m
-        add([(door.x_m - door.width_m / 2, y), (door.x_m + door.width_m / 2, y)], _rgb(door.color))
-    for o in scenario.obstacles:
-        color = _rgb(o.color)
-        if o.motion is not None:
-            add([(o.x_m, o.y_m), *o.motion.waypoints], color)
-        if o.shape == "round":
-            corners = [
-                (o.x_m + o.radius_m * math.cos(a), o.y_m + o.radius_m * math.sin(a))
-                for a in np.linspace(0.0, 2 * math.pi, 25)
-            ]
-        else:
-            cos, sin = math.cos(math.radians(o.yaw_deg)), math.sin(math.radians(o.yaw_deg))
-            half_l, half_w = o.length_m / 2, o.width_m / 2
-            corners = [
-                (o.x_m + cos * u - sin * v, o.y_m + sin * u + cos * v)
-                for u, v in ((half_l, half_w), (half_l, -half_w), (-half_l, -half_w),
-                             (-half_l, half_w), (half_l, half_w))
-            ]  # fmt: skip
-        add(corners, color)
-    right_y, left_y = hallway.walls_over(scenario.goal_x_m, scenario.goal_x_m)
-    add([(scenario.goal_x_m, right_y), (scenario.goal_x_m, left_y)], (40, 160, 40))
-    return strips, colors
-
-
-def log_scenario(view: RerunView, scenario: Scenario) -> None:
-    """The scenario's map under the view's path (static: drawn once)."""
-    strips, colors = scenario_strips(scenario)
-    view.log_map(strips, colors)
 
 
 def write_gif(path: Path, frames: list[np.ndarray], frame_ms: float) -> int:

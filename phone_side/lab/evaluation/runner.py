@@ -159,11 +159,11 @@ def _trial(driver: Driver, task: Task, seed: int, rerun: str | None) -> TrialRes
     if rerun is None:
         return driver.run(seed)
     from phone_side.car.rerun_view import RerunView
-    from phone_side.lab.evaluation.demo import log_scenario
+    from phone_side.lab.sim.map_lines import rerun_map
 
     name = f"{task.name or task.settings.describe()} seed {seed}"
     with RerunView(trial_recording(rerun, name), name=name, block=True, batch_s=1.0) as view:
-        log_scenario(view, driver.scenario)
+        view.log_map(*rerun_map(driver.scenario))
         return driver.run(seed, on_tick=view)
 
 

@@ -3,6 +3,7 @@ until it says it is ready, and always stop it: on exit, on error, on Ctrl-C."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import shutil
 import signal
@@ -74,7 +75,11 @@ class ServerProcess:
         self._reader = threading.Thread(target=self._read_output, name="server-out", daemon=True)
         self._reader.start()
         if not self._ready.wait(self.ready_timeout_s) or self._process.poll() is not None:
+            code = self._process.poll()
             self.stop()
+            if code is not None:  # e.g. a flag it refused: argparse's own line comes last
+                last = self._tail[-1] if self._tail else "no output"
+                raise ServerProcessError(f"codriver-server exited at start (code {code}): {last}")
             raise ServerProcessError(
                 f"codriver-server did not become ready within {self.ready_timeout_s:.0f} s: "
                 + " | ".join(self._tail)
@@ -124,4 +129,6 @@ class ServerProcess:
             log.debug("server: %s", line)
             if READY_MARKER in line:
                 self._ready.set()
-        self._ready.set()  # it exited: wake `start`, which then sees poll() is not None
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self._process.wait(5.0)  # its output ended: it exits, so `start` sees its code
+        self._ready.set()

@@ -27,6 +27,8 @@ VAL_SCENARIOS = ("S011", "S110")
 VAL_SEED0 = 100
 # (wait throttle scale, advice reach m): the candidates for the car's defaults
 WAIT_CANDIDATES = ((0.25, 2.0), (0.25, 1.0), (0.5, 1.0))
+# What an advisor's MIDDLE does while a decision is ahead, tried with misreadings in runs.
+MIDDLE_AHEAD_CANDIDATES = ("keep-side", "follow")
 TEST_LATENCIES_S = (0.0, 2.0, 4.0, 8.0)
 
 
@@ -112,7 +114,8 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
     """The car's settings for slow advice, chosen on one split and reported on the other.
 
     `--split val`: each candidate wait scale and advice reach on S011 and S110 at 8 s latency
-    (--latency, if given), seeds from 100. `--split test`: the car's defaults on zigzag at 0,
+    (--latency, if given), and each `--middle-ahead` with a fifth of the answers wrong in runs
+    of 1 s at no latency, seeds from 100. `--split test`: the car's defaults on zigzag at 0,
     2, 4 and 8 s, at a lognormal latency (p50 4 s, p90 8 s), and with a fifth of the answers
     wrong in runs of 1 s (at 0 and 8 s), seeds from --seed."""
     backend = args.backend
@@ -129,6 +132,15 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
                 backend, args,
             ), seeds=seeds)
             for scale, reach_m in WAIT_CANDIDATES
+            for scenario in VAL_SCENARIOS
+        ] + [
+            replace(_batch(
+                f"{scenario} {backend} errors 0.2 in 1s runs middle-ahead {middle}",
+                replace(_base(args, scenario), latency_s=0.0, error_rate=0.2, error_run_s=1.0)
+                .drive(middle_ahead=middle),
+                backend, args,
+            ), seeds=seeds)
+            for middle in MIDDLE_AHEAD_CANDIDATES
             for scenario in VAL_SCENARIOS
         ]  # fmt: skip
     base = _base(args, "zigzag")

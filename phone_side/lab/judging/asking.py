@@ -18,7 +18,7 @@ from phone_side.car.camera_profiles import get_profile
 from phone_side.car.settings import DriveSettings
 from phone_side.lab.judging.recordings import RecordedFrame
 from phone_side.lab.judging.scoring import Verdict
-from shared import Instruction, ProtocolError, decode_as, decode_jpeg
+from shared import CodriverError, Instruction, ProtocolError, decode_as, decode_jpeg
 
 log = logging.getLogger(__name__)
 POLL_S = 0.005
@@ -34,17 +34,21 @@ class AdvisorLink(Protocol):
 
 
 class Asker:
-    """Asks one advisor, over `link`, about frames; `timeout_s` bounds each answer."""
+    """Asks one advisor, over `link`, about frames; `timeout_s` bounds each answer. `alive`
+    says whether the advisor still runs (by default: whether it still subscribes), so one that
+    died stops the judging at once instead of timing out on every frame left."""
 
     def __init__(
         self,
         link: AdvisorLink,
         *,
         timeout_s: float,
+        alive: Callable[[], bool] | None = None,
         clock_s: Callable[[], float] = time.monotonic,
     ) -> None:
         self.link = link
         self.timeout_s = timeout_s
+        self._alive = alive or (lambda: link.advisor_present)
         self._clock_s = clock_s
         self._seq = 0
         settings = DriveSettings()
@@ -75,6 +79,10 @@ class Asker:
                 return Verdict(frame, None, None)
             time.sleep(POLL_S)
         while self._clock_s() <= deadline:
+            if not self._alive():
+                raise CodriverError(
+                    f"the advisor went away at frame {frame.index} of {frame.recording}"
+                )
             for payload in self.link.poll_instructions():
                 try:
                     answer = decode_as(payload, Instruction)

@@ -17,7 +17,7 @@ import argparse
 import contextlib
 import json
 import shlex
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -148,10 +148,10 @@ def _judge(spec: AdvisorSpec, recordings: list[Any], args: argparse.Namespace) -
     from phone_side.lab.judging.scoring import Score
 
     score = Score(spec.name)
-    with _server(spec, args) as (endpoint, prefix), contextlib.ExitStack() as stack:
+    with _server(spec, args) as (endpoint, prefix, alive), contextlib.ExitStack() as stack:
         session = stack.enter_context(open_session(SessionConfig(connect=(endpoint,))))
         link = stack.enter_context(ZenohLink(session, "judge", keys=Keys(prefix), jpeg_quality=90))
-        asker = Asker(link, timeout_s=args.timeout)
+        asker = Asker(link, timeout_s=args.timeout, alive=alive)
         if not asker.wait_for_advisor(min(args.timeout, 30.0)):
             raise CodriverError(f"{spec.name}: no advisor subscribes at {endpoint} (--prefix?)")
         budget = args.max_frames
@@ -164,17 +164,20 @@ def _judge(spec: AdvisorSpec, recordings: list[Any], args: argparse.Namespace) -
 
 
 @contextlib.contextmanager
-def _server(spec: AdvisorSpec, args: argparse.Namespace) -> Iterator[tuple[str, str]]:
-    """The endpoint and key prefix to judge at: `--connect`'s, or a server started here."""
+def _server(
+    spec: AdvisorSpec, args: argparse.Namespace
+) -> Iterator[tuple[str, str, Callable[[], bool] | None]]:
+    """The endpoint and key prefix to judge at, `--connect`'s or a server's started here, and
+    for the latter how to tell it still runs."""
     from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
 
     if not spec.flags:
-        yield args.connect, args.prefix
+        yield args.connect, args.prefix, None
         return
     endpoint = free_local_endpoint()
     flags = [*spec.flags, "--listen", endpoint, "--http", "off", "--prefix", "judge"]
-    with ServerProcess([*flags, "--server-id", "judge", "--log-level", "WARNING"]):
-        yield endpoint, "judge"
+    with ServerProcess([*flags, "--server-id", "judge", "--log-level", "WARNING"]) as server:
+        yield endpoint, "judge", server.alive
 
 
 def _file_name(text: str) -> str:

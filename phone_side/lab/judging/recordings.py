@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import base64
 import json
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,9 +23,13 @@ from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata
+from mcap.stream_reader import StreamReader
 
 from phone_side.car.dataset import DatasetError, load_dataset, load_route
 from shared import CodriverError, Command
+
+log = logging.getLogger(__name__)
 
 
 class RecordingError(CodriverError):
@@ -64,35 +69,67 @@ def read_recording(path: str | Path) -> Recording:
     return recording
 
 
+_TOPICS = ("/route", "/camera", "/camera/meta")  # what labelled frames are read from
+
+
 def _read_mcap(path: Path) -> Recording:
     try:
-        with path.open("rb") as f:
-            reader = make_reader(f)
-            info = next((m.metadata for m in reader.iter_metadata() if m.name == "codriver"), None)
-            if info is None:
-                raise RecordingError(f"{path}: not a codriver recording (no codriver metadata)")
-            frames = list(_mcap_frames(path, reader.iter_messages(), info.get("commands")))
-    except (McapError, OSError, ValueError, KeyError) as err:  # truncated, corrupt, unreadable
-        raise RecordingError(f"{path}: cannot read it as MCAP: {err}") from None
+        try:
+            info, messages = _indexed(path)
+        except McapError:  # no index at the end: a recording cut short; scan what it holds
+            info, messages = _scanned(path)
+            log.warning("%s is unfinished (no index): %d messages read", path, len(messages))
+        if info is None:
+            raise RecordingError(f"{path}: not a codriver recording (no codriver metadata)")
+        frames = list(_mcap_frames(path, messages, info.get("commands")))
+    except (McapError, OSError, ValueError, KeyError) as err:  # corrupt, unreadable
+        why = str(err) or type(err).__name__
+        raise RecordingError(f"{path}: cannot read it as MCAP: {why}") from None
     labels = "oracle" if frames and frames[0].meta and "oracle" in frames[0].meta else "teleop"
     return Recording(path.name, info.get("camera_profile", "sim"), labels, frames)
 
 
+def _indexed(path: Path) -> tuple[dict[str, str] | None, list[tuple[str, bytes]]]:
+    """The codriver metadata and the messages of the topics read, in the order written."""
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        info = next((m.metadata for m in reader.iter_metadata() if m.name == "codriver"), None)
+        messages = reader.iter_messages(topics=_TOPICS, log_time_order=False)
+        return info, [(channel.topic, message.data) for _, channel, message in messages]
+
+
+def _scanned(path: Path) -> tuple[dict[str, str] | None, list[tuple[str, bytes]]]:
+    """As `_indexed`, record by record up to where the file was cut."""
+    info, topics, messages = None, {}, []
+    with path.open("rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Metadata) and record.name == "codriver":
+                    info = record.metadata
+                elif isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message) and topics.get(record.channel_id) in _TOPICS:
+                    messages.append((topics[record.channel_id], record.data))
+        except McapError:  # EndOfFile, or a record torn in two: the end of what was written
+            pass
+    return info, messages
+
+
 def _mcap_frames(
-    path: Path, messages: Iterator[Any], commands: str | None
+    path: Path, messages: list[tuple[str, bytes]], commands: str | None
 ) -> Iterator[RecordedFrame]:
     """Pairs each /camera image with its /camera/meta; labels as the module says."""
     route_label: Command | None = None
     jpeg: bytes | None = None
     index = 0
-    for _, channel, message in messages:
-        if channel.topic == "/route":
-            route = json.loads(message.data)
+    for topic, data in messages:
+        if topic == "/route":
+            route = json.loads(data)
             route_label = Command(route["label"]) if route["event"] == "start" else None
-        elif channel.topic == "/camera":
-            jpeg = base64.b64decode(json.loads(message.data)["data"])
-        elif channel.topic == "/camera/meta" and jpeg is not None:
-            frame = json.loads(message.data)
+        elif topic == "/camera":
+            jpeg = base64.b64decode(json.loads(data)["data"])
+        elif topic == "/camera/meta" and jpeg is not None:
+            frame = json.loads(data)
             meta = frame["meta"]
             if meta is not None and "oracle" in meta:
                 label: Command | None = Command(meta["oracle"])

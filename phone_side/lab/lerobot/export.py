@@ -30,6 +30,7 @@ class ExportReport:
     fps: int
     resampled: bool
     skipped_incomplete: int
+    skipped_empty: int
     data_bytes: int
     video_bytes: int
     seconds: float
@@ -39,7 +40,8 @@ class ExportReport:
         return (
             f"wrote {self.out}: {self.episodes} episodes, {self.frames} frames {timing}; "
             f"data {self.data_bytes / 1e6:.2f} MB, videos {self.video_bytes / 1e6:.2f} MB; "
-            f"{self.skipped_incomplete} incomplete routes skipped; {self.seconds:.1f} s"
+            f"{self.skipped_incomplete} incomplete and {self.skipped_empty} empty routes "
+            f"skipped; {self.seconds:.1f} s"
         )
 
 
@@ -65,13 +67,15 @@ def export_lerobot(
         raise LeRobotFormatError(f"repo id {repo_id!r} is not of the form owner/name")
     refuse_existing(out)
     dataset = load_dataset(dataset_dir)
-    if not dataset.routes:
-        raise LeRobotFormatError(f"{dataset.root}: no complete routes to export")
-    size = _check_image_size(dataset.routes)
-    rate = fps or measured_fps(dataset.routes)
+    # A route without frames (recording started and stopped at once) is no episode.
+    routes = [route for route in dataset.routes if route.frames]
+    if not routes:
+        raise LeRobotFormatError(f"{dataset.root}: no complete routes with frames to export")
+    size = _check_image_size(routes)
+    rate = fps or measured_fps(routes)
     with staging(out) as tmp:
         writer = DatasetWriter(tmp, rate, size, (data_file_mb, video_file_mb))
-        _write_routes(writer, dataset.routes, fps)
+        _write_routes(writer, routes, fps)
         writer.finish(repo_id or Path(out).name)  # not the staging folder's name
         data_bytes, video_bytes = _folder_bytes(tmp / "data"), _folder_bytes(tmp / "videos")
     return ExportReport(
@@ -81,6 +85,7 @@ def export_lerobot(
         fps=rate,
         resampled=fps is not None,
         skipped_incomplete=len(dataset.skipped_incomplete),
+        skipped_empty=len(dataset.routes) - len(routes),
         data_bytes=data_bytes,
         video_bytes=video_bytes,
         seconds=time.monotonic() - started,

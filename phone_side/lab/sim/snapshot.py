@@ -11,6 +11,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -18,16 +19,22 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Polygon, Rectangle
+from matplotlib.patches import Polygon, Rectangle
 
 from phone_side.lab.sim.car import CAR
 from phone_side.lab.sim.expert import expert_run
 from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
+from phone_side.lab.sim.map_lines import scenario_lines
 from phone_side.lab.sim.oracle import Group
 from phone_side.lab.sim.scenario import Scenario
 from shared import Command
 
 _SIDE_COLORS = {Command.LEFT: "tab:blue", Command.MIDDLE: "tab:gray", Command.RIGHT: "tab:red"}
+_LINE_STYLES: dict[str, dict[str, Any]] = {
+    "wall": {"lw": 2.5},
+    "door": {"lw": 6, "solid_capstyle": "butt"},
+    "track": {"lw": 1.5, "ls": "--"},
+}
 
 
 def snapshot(
@@ -69,41 +76,12 @@ def draw_map(
     """Top-down map: walls, doors, obstacles (moving ones with their path), each blocking
     group with the oracle's side, `path` coloured by command, the car at `pose`, the goal."""
     hallway = scenario.hallway
-    for section, x0, x1 in hallway.section_ends_m():
-        for y in (section.left_y_m, section.right_y_m):
-            ax.plot([x0, x1], [y, y], color="black", lw=2.5)
-    for (a, _, x_s), (b, _, _) in itertools.pairwise(hallway.section_ends_m()):
-        for ya, yb in ((a.left_y_m, b.left_y_m), (a.right_y_m, b.right_y_m)):
-            ax.plot([x_s, x_s], [ya, yb], color="black", lw=2.5)
-    for door in hallway.doors:
-        s = hallway.section_at(door.x_m)
-        y = s.left_y_m if door.side == "left" else s.right_y_m
-        ax.plot(
-            [door.x_m - door.width_m / 2, door.x_m + door.width_m / 2],
-            [y, y],
-            color=door.color,
-            lw=6,
-            solid_capstyle="butt",
-        )
-    for o in scenario.obstacles:
-        if o.motion is not None:
-            xs, ys = zip(*[(o.x_m, o.y_m), *o.motion.waypoints], strict=True)
-            ax.plot(xs, ys, ls="--", color=o.color, lw=1.5)
-        if o.shape == "round":
-            ax.add_patch(Circle((o.x_m, o.y_m), o.radius_m, color=o.color, ec="black", lw=0.5))
-        else:
-            ax.add_patch(
-                Rectangle(
-                    (o.x_m - o.length_m / 2, o.y_m - o.width_m / 2),
-                    o.length_m,
-                    o.width_m,
-                    angle=o.yaw_deg,
-                    rotation_point="center",
-                    color=o.color,
-                    ec="black",
-                    lw=0.5,
-                )
-            )
+    for line in scenario_lines(scenario):
+        xs, ys = zip(*line.points, strict=True)
+        if line.kind == "obstacle":
+            ax.fill(xs, ys, color=line.color, ec="black", lw=0.5)
+        elif line.kind != "goal":  # the goal: a line across the whole plot, below
+            ax.plot(xs, ys, color=line.color, **_LINE_STYLES[line.kind])
     for g in groups:
         if not g.blocking:
             continue

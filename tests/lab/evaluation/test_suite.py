@@ -38,8 +38,12 @@ def test_the_tuning_suite_chooses_on_val_and_reports_on_test_apart() -> None:
     assert {b.settings.scenario for b in val} == set(VAL_SCENARIOS)
     assert {b.settings.scenario for b in test} == {"zigzag"}
     assert not {s for b in val for s in b.seeds} & {s for b in test for s in b.seeds}
-    assert {b.settings.driving.wait_throttle_scale for b in val} == {0.25, 0.5}
-    assert all(b.settings.latency_s == 8.0 for b in val)
+    waits = [b for b in val if "wait" in b.name]
+    assert {b.settings.driving.wait_throttle_scale for b in waits} == {0.25, 0.5}
+    assert all(b.settings.latency_s == 8.0 for b in waits)
+    middles = [b.settings for b in val if "middle-ahead" in b.name]
+    assert {s.driving.middle_ahead for s in middles} == {"keep-side", "follow"}
+    assert all((s.latency_s, s.error_rate, s.error_run_s) == (0, 0.2, 1.0) for s in middles)
     by_name = {b.name.removeprefix("zigzag oracle "): b.settings for b in test}
     assert [by_name[f"latency {s}s"].latency_s for s in (0, 2, 4, 8)] == [0, 2, 4, 8]
     assert by_name["latency 4s p90 8s"].latency_p90_s == 8.0
