@@ -11,6 +11,7 @@ import time
 from shared import Command, Instruction
 
 Z90 = 1.2815515655446004  # the standard normal's 90th percentile
+_DROPPED = object()  # an awaited frame the server dropped: a newer one was answered first
 
 
 class LatencyGate:
@@ -60,7 +61,8 @@ class LatencyGate:
         self.wait_timeout_s = wait_timeout_s
         self._rng = random.Random(seed)
         self._changed = threading.Condition()
-        self._awaited: dict[tuple[int, int], Instruction | None] = {}  # frame -> answer so far
+        # frame -> its answer so far: None while awaited, or _DROPPED
+        self._awaited: dict[tuple[int, int], Instruction | object | None] = {}
         # Per frame: its latency (drawn, or measured once answered), and its wall send time.
         self._latency_ns: dict[tuple[int, int], int] = {}
         self._sent_wall_ns: dict[tuple[int, int], int] = {}
@@ -84,13 +86,18 @@ class LatencyGate:
         return round(self.latency_ns * math.exp(self._sigma * self._rng.gauss(0.0, 1.0)))
 
     def arrived(self, instruction: Instruction) -> None:
-        """Hand-off from the receive path (any thread)."""
+        """Hand-off from the receive path (any thread). The older frames still unanswered were
+        dropped by the server (a newer frame superseded them, docs/protocol.md), as the car's
+        cache takes it too: the simulation does not wait for them."""
         key = (instruction.frame_seq, instruction.t_capture_ns)
         with self._changed:
             if key in self._awaited and self._awaited[key] is None:
                 self._awaited[key] = instruction
                 if self.measured:
                     self._latency_ns[key] = time.monotonic_ns() - self._sent_wall_ns[key]
+                for older, answer in self._awaited.items():
+                    if older[0] < key[0] and answer is None:
+                        self._awaited[older] = _DROPPED
                 self._changed.notify_all()
 
     def release(self, now_ns: int) -> list[Instruction]:
@@ -106,7 +113,7 @@ class LatencyGate:
                 del self._awaited[key]
                 latency_ns = self._latency_ns.pop(key, 0)
                 self._sent_wall_ns.pop(key, None)
-                if answer is None:
+                if answer is None:  # never answered, or dropped
                     self.lost += 1
                 else:
                     self.latencies_s.append(latency_ns / 1e9)
@@ -135,13 +142,15 @@ class LatencyGate:
             return len(self._awaited)
 
     def _await(self, key: tuple[int, int]) -> Instruction | None:
+        """The frame's answer, waited for; None when it never came or was dropped."""
         deadline = time.monotonic() + self.wait_timeout_s
         while self._awaited[key] is None:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None
             self._changed.wait(remaining)
-        return self._awaited[key]
+        answer = self._awaited[key]
+        return answer if isinstance(answer, Instruction) else None
 
     def _maybe_flip(self, answer: Instruction) -> Instruction:
         if answer.command is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -149,3 +150,14 @@ def test_a_measured_latency_is_the_advisors_real_time() -> None:
     (answer,) = gate.release(2000 * MS)
     (latency_s,) = gate.latencies_s
     assert answer.command is Command.RIGHT and 0.28 < latency_s < 1.0
+
+
+def test_frames_a_newer_answer_overtook_are_dropped_without_a_wait() -> None:
+    gate = LatencyGate(0.1, wait_timeout_s=30.0)
+    for seq in (1, 2, 3):
+        gate.sent(seq, seq * MS)
+    gate.arrived(_answer(3, 3 * MS))  # the server dropped 1 and 2 (a newer frame superseded them)
+    started = time.monotonic()
+    released = gate.release(10**9)
+    assert [a.frame_seq for a in released] == [3] and gate.lost == 2
+    assert time.monotonic() - started < 5.0, "waited for frames that were dropped"
