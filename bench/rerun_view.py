@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.control_loop import NullActuator
 from bench.report import add_json_flag, emit_json, print_table
 from phone_side.car.cameras import CameraFrame
 from phone_side.car.control_loop import ControlLoop, TickReport
@@ -76,17 +77,6 @@ class Camera:
         pass
 
 
-class Actuator:
-    def apply(self, steering: float, throttle: float) -> None:
-        pass
-
-    def halt(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
 def answer(seq: int) -> Instruction:
     return Instruction(
         vehicle="bench", frame_seq=seq, t_capture_ns=0, command=Command.LEFT, confidence=0.9,
@@ -103,7 +93,7 @@ def run(
     clock = ManualClock()
     loop = ControlLoop(
         DriveSettings(rate_hz=rate, max_missed_deadlines=0), vehicle="bench",
-        camera=Camera(clock), actuator=Actuator(), policy=Policy(), clock=clock,
+        camera=Camera(clock), actuator=NullActuator(), policy=Policy(), clock=clock,
     )  # fmt: skip
     held = Held(Command.LEFT, 1, 0)
     period_ns = round(1e9 / rate)

@@ -73,36 +73,44 @@ class PosedCamera(FakeCamera):
         return self._latest
 
 
-def drive(path: Path, ticks: int = TICKS, answer_every: int = 10) -> McapLog:
-    """A car with a fake advisor that answers every `answer_every`-th frame it gets, with
-    reasoning; the log records one route."""
+def record(
+    log: McapLog,
+    ticks: int,
+    *,
+    camera_type: type[FakeCamera] = FakeCamera,
+    link: FakeLink | None = None,
+    route: bool = True,
+    pause_s: float = 0.0,
+) -> McapLog:
+    """A fake car drives `ticks` ticks into `log`, then closes it: in one route labelled LEFT
+    (unless not `route`); with a `link`, the advisor answers the newest frame every 10 ticks,
+    RIGHT."""
     clock = ManualClock(1_000_000_000)
-    camera = FakeCamera(clock, shape=(160, 320))
-    link = FakeLink()
+    camera = camera_type(clock, shape=(160, 320))
     loop = ControlLoop(
-        DriveSettings(),
-        vehicle=VEHICLE,
-        camera=camera,
-        actuator=RecordingActuator(),
-        policy=FakePolicy(),
-        clock=clock,
-        link=link,
-    )
-    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="policy")
-    log.start_route(Command.LEFT)
+        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
+        policy=FakePolicy(), clock=clock, link=link,
+    )  # fmt: skip
+    if route:
+        log.start_route(Command.LEFT)
     for tick in range(ticks):
         camera.capture()
         log(loop.tick())
         clock.advance_s(1 / 30)
-        if link.frames and tick % answer_every == 0:
+        if link is not None and link.frames and tick % 10 == 0:
             link.answer(link.frames[-1], Command.RIGHT)
+        time.sleep(pause_s)
     log.close()
     return log
 
 
+def new_log(path: Path, commands: str = "policy") -> McapLog:
+    return McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands=commands)
+
+
 def test_a_drive_writes_every_channel_with_its_schema(tmp_path: Path) -> None:
     path = tmp_path / "drive.mcap"
-    log = drive(path)
+    log = record(new_log(path), TICKS, link=FakeLink())
     metadata, topics = read_back(path)
     assert metadata == {"vehicle": VEHICLE, "camera_profile": "sim", "commands": "policy"}
     counts = Counter({topic: len(messages) for topic, messages in topics.items()})
@@ -126,19 +134,7 @@ def test_a_drive_writes_every_channel_with_its_schema(tmp_path: Path) -> None:
 
 def test_the_simulators_pose_goes_to_a_foxglove_pose(tmp_path: Path) -> None:
     path = tmp_path / "sim.mcap"
-    clock = ManualClock(1_000_000_000)
-    camera = PosedCamera(clock)
-    loop = ControlLoop(
-        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
-        policy=FakePolicy(), clock=clock,
-    )  # fmt: skip
-    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="policy")
-    log.start_route(Command.MIDDLE)
-    for _ in range(3):
-        camera.capture()
-        log(loop.tick())
-        clock.advance_s(1 / 30)
-    log.close()
+    record(new_log(path), 3, camera_type=PosedCamera)
     _, topics = read_back(path)
     poses = topics["/pose"]
     assert [p["pose"]["position"]["x"] for p in poses] == [0.0, 0.5, 1.0]
@@ -149,16 +145,7 @@ def test_the_simulators_pose_goes_to_a_foxglove_pose(tmp_path: Path) -> None:
 
 def test_ticks_outside_a_route_are_not_written(tmp_path: Path) -> None:
     path = tmp_path / "idle.mcap"
-    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="teleop")
-    clock = ManualClock(1_000_000_000)
-    camera = FakeCamera(clock)
-    loop = ControlLoop(
-        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
-        policy=FakePolicy(), clock=clock,
-    )  # fmt: skip
-    camera.capture()
-    log(loop.tick())
-    log.close()
+    record(new_log(path, "teleop"), 1, route=False)
     metadata, topics = read_back(path)
     assert metadata["commands"] == "teleop" and topics == {}
 
@@ -175,19 +162,7 @@ def test_an_existing_file_is_not_overwritten(tmp_path: Path) -> None:
 
 def test_a_teleop_recording_says_the_operator_drove(tmp_path: Path) -> None:
     path = tmp_path / "teleop.mcap"
-    clock = ManualClock(1_000_000_000)
-    camera = FakeCamera(clock)
-    loop = ControlLoop(
-        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
-        policy=FakePolicy(), clock=clock,
-    )  # fmt: skip
-    log = McapLog(path, vehicle=VEHICLE, camera_profile="sim", commands="teleop")
-    log.start_route(Command.RIGHT)
-    for _ in range(3):
-        camera.capture()
-        log(loop.tick())
-        clock.advance_s(1 / 30)
-    log.close()
+    record(new_log(path, "teleop"), 3)
     _, topics = read_back(path)
     assert {c["source"] for c in topics["/controls"]} == {"teleop"}
 
@@ -207,19 +182,7 @@ class FullDisk(McapLog):
 def test_a_write_error_stops_the_recording_with_a_line_and_the_drive_goes_on(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    clock = ManualClock(1_000_000_000)
-    camera = FakeCamera(clock)
-    loop = ControlLoop(
-        DriveSettings(), vehicle=VEHICLE, camera=camera, actuator=RecordingActuator(),
-        policy=FakePolicy(), clock=clock,
-    )  # fmt: skip
     log = FullDisk(tmp_path / "full.mcap", vehicle=VEHICLE, camera_profile="sim", commands="policy")
-    log.start_route(Command.LEFT)
-    for _ in range(10):
-        camera.capture()
-        log(loop.tick())
-        clock.advance_s(1 / 30)
-        time.sleep(0.01)
-    log.close()  # returns, and closes the file
+    record(log, 10, pause_s=0.01)  # close() returns, and closes the file
     assert log.failed == "OSError: [Errno 28] No space left on device"
     assert log.ticks_dropped >= 1 and any("recording stopped" in m for m in caplog.messages)
