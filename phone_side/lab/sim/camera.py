@@ -27,6 +27,7 @@ from phone_side.lab.sim.car import CAR, CarSpec
 
 _NEAR_M = 0.03
 _FAR_M = 40.0
+_NOISE_FRAMES = 8
 _CEILING_RGB = np.array([205, 205, 200], np.uint8)  # where nothing was drawn
 _SKY_DEPTH = 0.99999  # depth-buffer value of the far plane (just below 1.0 in float32)
 
@@ -123,6 +124,13 @@ class Camera:
         self.glare_target = glare_target
         self.window, self.sensor = window, sensor
         self._rng = np.random.default_rng(sensor.seed)
+        # Sensor noise: a frame's worth drawn afresh cost a third of a phone frame's time, so
+        # each frame takes one of a few fixed noise frames (int16, rounded), chosen at random.
+        noise_rng = np.random.default_rng([sensor.seed, 1])
+        frames = _NOISE_FRAMES if sensor.noise > 0.0 else 0
+        self._noise = np.rint(
+            noise_rng.standard_normal((frames, height, width, 3)) * sensor.noise
+        ).astype(np.int16)
         half_w = _NEAR_M * math.tan(math.radians(fov_deg) / 2)
         half_h = half_w * height / width
         self._proj = _frustum_matrix(-half_w, half_w, -half_h, half_h)
@@ -200,8 +208,8 @@ class Camera:
 
     def _sense(self, image: np.ndarray) -> np.ndarray:
         if self.sensor.noise > 0.0:
-            noise = self._rng.normal(0.0, self.sensor.noise, image.shape).astype(np.float32)
-            image = np.clip(image + noise, 0, 255).astype(np.uint8)
+            noise = self._noise[self._rng.integers(len(self._noise))]
+            image = cv2.add(image, noise, dtype=cv2.CV_8U)  # saturating: 0..255
         if self.sensor.jpeg_quality:
             params = (cv2.IMWRITE_JPEG_QUALITY, self.sensor.jpeg_quality)
             ok, data = cv2.imencode(".jpg", image[:, :, ::-1], params)
