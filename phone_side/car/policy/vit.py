@@ -6,7 +6,9 @@ load one-to-one and torchvision weights by a fixed renaming (see pretrained.py).
 
 Inputs need not be square: a 320x160 image with 16-pixel patches is a 10x20 grid of tokens.
 The position embedding is stored for the configured grid and bicubically resized when a
-checkpoint (or an input) has another grid.
+checkpoint (or an input) has another grid. `downsample` averages the input over n x n pixels
+before the patches: a quarter of the tokens, so about four times the training samples a second
+for a CPU-trained policy, and the exported model still takes the full frame.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ INPUT_NORMS = ("fixed", "per_image")
 
 @dataclass(frozen=True)
 class ViTConfig:
-    """Backbone shape. image_hw is the input the position embedding is laid out for."""
+    """Backbone shape. image_hw is the network's input; the position embedding is laid out
+    for the grid of image_hw / downsample in patches."""
 
     dim: int = 128
     depth: int = 4
@@ -41,19 +44,29 @@ class ViTConfig:
     # means and deviations (grey-world white balance and exposure: dim or tinted light looks
     # like normal light to the network)
     input_norm: str = "fixed"
+    downsample: int = 1  # average n x n input pixels before the patches
 
     def __post_init__(self) -> None:
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
         if self.dim % self.heads:
             raise ValueError(f"dim {self.dim} must be divisible by heads {self.heads}")
+        if self.downsample < 1:
+            raise ValueError(f"downsample must be >= 1, got {self.downsample}")
         h, w = self.image_hw
-        if h % self.patch or w % self.patch:
-            raise ValueError(f"image_hw {self.image_hw} must be divisible by patch {self.patch}")
+        if h % self.stride or w % self.stride:
+            raise ValueError(
+                f"image_hw {self.image_hw} must be divisible by patch x downsample {self.stride}"
+            )
+
+    @property
+    def stride(self) -> int:
+        """Input pixels per patch side."""
+        return self.patch * self.downsample
 
     @property
     def grid_hw(self) -> tuple[int, int]:
-        return self.image_hw[0] // self.patch, self.image_hw[1] // self.patch
+        return self.image_hw[0] // self.stride, self.image_hw[1] // self.stride
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -75,6 +88,7 @@ class ViTConfig:
 # `tiny`, `small`, `base` are the standard ViT-Ti/16, ViT-S/16 and ViT-B/16 (the paper's).
 SIZES: dict[str, ViTConfig] = {
     "micro": ViTConfig(dim=128, depth=4, heads=4),
+    "micro-half": ViTConfig(dim=128, depth=4, heads=4, downsample=2),  # micro at half resolution
     "mini": ViTConfig(dim=192, depth=6, heads=3),
     "tiny": ViTConfig(dim=192, depth=12, heads=3),
     "small": ViTConfig(dim=384, depth=12, heads=6),
@@ -196,8 +210,10 @@ class ViT(nn.Module):
             x = (x - mean) / (x.std(dim=(2, 3), keepdim=True) + 0.02)
         else:
             x = (x - self.pixel_mean) / self.pixel_std
-        tokens = self.patch_embed(x)  # (B, N, D), N = (H/p) * (W/p)
-        grid_hw = (H // self.cfg.patch, W // self.cfg.patch)
+        if self.cfg.downsample > 1:
+            x = F.avg_pool2d(x, self.cfg.downsample)
+        tokens = self.patch_embed(x)  # (B, N, D), N = (H/s) * (W/s), s = patch x downsample
+        grid_hw = (H // self.cfg.stride, W // self.cfg.stride)
         pos: torch.Tensor = self.pos_embed
         if grid_hw != self.grid_hw:  # an input of another size than configured
             pos = resize_pos_embed(pos, self.grid_hw, grid_hw)

@@ -1,5 +1,8 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
+import pytest
 import torch
 
 from phone_side.car.policy.model import PolicyNet
@@ -19,6 +22,26 @@ def test_non_square_grid() -> None:
     vit = ViT(ViTConfig(dim=32, depth=1, heads=2, patch=16, image_hw=(160, 320)))
     assert vit.grid_hw == (10, 20) and vit.pos_embed.shape == (1, 1 + 200, 32)
     assert vit(torch.rand(2, 3, 160, 320)).shape == (2, 32)
+
+
+def test_downsample_takes_the_full_frame_with_a_quarter_of_the_tokens() -> None:
+    cfg = ViTConfig(dim=32, depth=1, heads=2, patch=16, image_hw=(160, 320), downsample=2)
+    vit = ViT(cfg).eval()
+    assert vit.grid_hw == (5, 10) and vit.pos_embed.shape == (1, 1 + 50, 32)
+    frame = torch.rand(1, 3, 160, 320)
+    pooled = torch.nn.functional.avg_pool2d(frame, 2)  # what the patches see
+    undivided = ViT(replace(cfg, downsample=1, image_hw=(80, 160))).eval()
+    undivided.load_state_dict(vit.state_dict())
+    with torch.no_grad():
+        assert torch.allclose(vit(frame), undivided(pooled), atol=1e-5)
+    assert SIZES["micro-half"].grid_hw == (5, 10)
+
+
+def test_downsample_must_divide_the_input() -> None:
+    with pytest.raises(ValueError, match="patch x downsample 32"):
+        ViTConfig(patch=16, image_hw=(48, 64), downsample=2)
+    with pytest.raises(ValueError, match="downsample must be >= 1"):
+        ViTConfig(downsample=0)
 
 
 def test_other_input_size_interpolates_position_embedding() -> None:

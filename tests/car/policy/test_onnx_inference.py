@@ -3,6 +3,7 @@ clear error for a file that is not a codriver export."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,13 +29,14 @@ pytest.importorskip("onnxruntime")
 SMALL = ViTConfig(dim=32, depth=1, heads=2, patch=16, image_hw=(160, 320))
 
 
-def _export(tmp_path: Path, profile: str) -> tuple[Path, Path]:
+def _export(tmp_path: Path, profile: str, downsample: int = 1) -> tuple[Path, Path]:
     torch.manual_seed(0)
-    net = PolicyNet(SMALL)
+    config = replace(SMALL, downsample=downsample)
+    net = PolicyNet(config)
     for head in (net.action_head, net.class_head):
         torch.nn.init.normal_(head.weight, std=0.5)
     checkpoint = tmp_path / f"{profile}.pt"
-    save_checkpoint(checkpoint, Checkpoint(SMALL, profile, net.state_dict()))
+    save_checkpoint(checkpoint, Checkpoint(config, profile, net.state_dict()))
     exported, diff = export_policy(checkpoint, "onnx")
     assert diff <= 1e-4
     return checkpoint, exported
@@ -45,9 +47,13 @@ def _frames(hw: tuple[int, int], n: int = 4) -> list[np.ndarray]:
     return [rng.integers(0, 256, (*hw, 3), np.uint8) for _ in range(n)]
 
 
-@pytest.mark.parametrize(("profile", "camera_hw"), [("sim", (160, 320)), ("iphone", (480, 640))])
-def test_same_actions_as_pytorch(tmp_path: Path, profile: str, camera_hw: tuple[int, int]) -> None:
-    checkpoint, exported = _export(tmp_path, profile)
+@pytest.mark.parametrize(
+    ("profile", "camera_hw", "downsample"), [("sim", (160, 320), 1), ("iphone", (480, 640), 2)]
+)
+def test_same_actions_as_pytorch(
+    tmp_path: Path, profile: str, camera_hw: tuple[int, int], downsample: int
+) -> None:
+    checkpoint, exported = _export(tmp_path, profile, downsample)
     torch_policy = DrivingPolicy.load(checkpoint)
     onnx_policy = load_policy(exported)
     assert isinstance(onnx_policy, OnnxPolicy) and onnx_policy.profile.name == profile
