@@ -9,10 +9,12 @@ artefacts.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 
 import cv2
 import numpy as np
+import torch
 
 from shared import Command
 
@@ -48,41 +50,69 @@ def flip_sample(
     return np.ascontiguousarray(image_rgb[:, ::-1]), label.mirrored(), -steering
 
 
-def jitter_colour(
-    image_rgb: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
+_NOISE_FRAMES = 8
+
+
+@functools.lru_cache(maxsize=2)
+def _noise_bank(pixels: int) -> torch.Tensor:
+    """A few fixed frames of unit Gaussian noise (K, pixels, 1): drawing fresh noise for every
+    frame cost more than the rest of the augmentation; scaled by a random sigma, a few suffice."""
+    return torch.randn((_NOISE_FRAMES, pixels, 1), generator=torch.Generator().manual_seed(0))
+
+
+def colour_matrices(n: int, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3, 3) float32: each frame's brightness and channel gains, channel swap and grey as
+    one linear map of its RGB row vectors (out = rgb @ M)."""
+    gains = rng.uniform(1 - cfg.brightness, 1 + cfg.brightness, (n, 1)) * rng.uniform(
+        1 - cfg.color, 1 + cfg.color, (n, 3)
+    )
+    matrices = np.zeros((n, 3, 3))
+    for i in range(n):
+        order = rng.permutation(3) if rng.random() < cfg.channel_shuffle else np.arange(3)
+        matrices[i, order, np.arange(3)] = gains[i]  # output channel c reads input order[c]
+    matrices[rng.random(n) < cfg.grey] @= np.full((3, 3), 1 / 3)
+    return matrices.astype(np.float32)
+
+
+def jitter_colours(
+    images_rgb: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
 ) -> np.ndarray:
-    """Brightness, contrast and per-channel gain on (H, W, 3) uint8; returns uint8."""
-    x = image_rgb.astype(np.float32)
-    gain = rng.uniform(1 - cfg.brightness, 1 + cfg.brightness)
-    gain_rgb = rng.uniform(1 - cfg.color, 1 + cfg.color, size=3).astype(np.float32)
-    x *= gain * gain_rgb
-    contrast = rng.uniform(1 - cfg.contrast, 1 + cfg.contrast)
-    x = (x - x.mean()) * contrast + x.mean()
-    if cfg.channel_shuffle and rng.random() < cfg.channel_shuffle:
-        x = x[:, :, rng.permutation(3)]
-    if cfg.grey and rng.random() < cfg.grey:
-        x = np.repeat(x.mean(axis=2, keepdims=True), 3, axis=2)
+    """Brightness, contrast, per-channel gain, channel swaps, grey, noise and JPEG on a batch
+    (B, H, W, 3) uint8, each frame drawn on its own; returns uint8. The pixel arithmetic is a
+    few passes over the whole batch in torch: per frame in numpy it cost as much as the
+    network's training step."""
+    n, h, w, _ = images_rgb.shape
+    x = torch.bmm(
+        torch.from_numpy(images_rgb).reshape(n, h * w, 3).float(),
+        torch.from_numpy(colour_matrices(n, cfg, rng)),
+    )
+    contrast = torch.from_numpy(
+        rng.uniform(1 - cfg.contrast, 1 + cfg.contrast, (n, 1, 1)).astype(np.float32)
+    )
+    x.mul_(contrast).add_(x.mean(dim=(1, 2), keepdim=True) * (1 - contrast))
     if cfg.noise:
-        sigma = np.float32(rng.uniform(0.0, cfg.noise))
-        x += (rng.standard_normal(x.shape[:2], dtype=np.float32) * sigma)[..., None]
-    jittered: np.ndarray = np.clip(x, 0, 255).astype(np.uint8)
-    if cfg.jpeg and rng.random() < cfg.jpeg:
+        sigma = rng.uniform(0.0, cfg.noise, (n, 1, 1)).astype(np.float32)
+        frames = torch.from_numpy(rng.integers(_NOISE_FRAMES, size=n))
+        x.add_(_noise_bank(h * w)[frames] * torch.from_numpy(sigma))
+    jittered: np.ndarray = x.clamp_(0, 255).to(torch.uint8).reshape(n, h, w, 3).numpy()
+    for i in np.flatnonzero(rng.random(n) < cfg.jpeg):
         quality = (cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(30, 91)))
-        ok, data = cv2.imencode(".jpg", jittered, quality)
+        ok, data = cv2.imencode(".jpg", jittered[i], quality)
         decoded = cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else None
         if decoded is not None:  # the channel order does not matter for a round trip
-            jittered = decoded
+            jittered[i] = decoded
     return jittered
 
 
-def augment(
-    image_rgb: np.ndarray,
-    label: Command,
-    steering: float,
+def augment_batch(
+    images_rgb: np.ndarray,
+    labels: list[Command],
+    steering: np.ndarray,
     cfg: AugmentConfig,
     rng: np.random.Generator,
-) -> tuple[np.ndarray, Command, float]:
-    """One random label-safe augmentation of a training sample."""
-    if rng.random() < cfg.flip_prob:
-        image_rgb, label, steering = flip_sample(image_rgb, label, steering)
-    return jitter_colour(image_rgb, cfg, rng), label, steering
+) -> tuple[np.ndarray, list[Command], np.ndarray]:
+    """Random label-safe augmentations of a batch of training samples, one draw per sample."""
+    images_rgb, labels, steering = images_rgb.copy(), list(labels), steering.copy()
+    for i in np.flatnonzero(rng.random(len(labels)) < cfg.flip_prob):
+        images_rgb[i], labels[i], steering[i] = flip_sample(images_rgb[i], labels[i], steering[i])
+    return jitter_colours(images_rgb, cfg, rng), labels, steering

@@ -25,7 +25,7 @@ from phone_side.car.dataset import Dataset, DatasetError, Route, load_dataset, r
 from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from phone_side.car.policy.model import PolicyNet, to_input
 from phone_side.car.policy.vit import INPUT_NORMS, SIZES
-from phone_side.lab.training.augment import AugmentConfig, augment
+from phone_side.lab.training.augment import AugmentConfig, augment_batch
 from phone_side.lab.training.loss import policy_loss
 from phone_side.lab.training.pretrained import (
     PIXEL_STATS,
@@ -136,15 +136,11 @@ def make_batch(
     s: Samples, idx: np.ndarray, aug: AugmentConfig | None, rng: np.random.Generator
 ) -> tuple[torch.Tensor, ...]:
     """(x (B, 3, H, W) float, label (B,), steering (B,), throttle (B,)); augmented if aug."""
-    images, labels, steering = s.images[idx], s.labels[idx], s.steering[idx].copy()
+    images, labels, steering = s.images[idx], s.labels[idx], s.steering[idx]
     if aug is not None:
-        images = images.copy()
-        labels = labels.copy()
-        for j in range(len(idx)):
-            images[j], c, steering[j] = augment(
-                images[j], Command.from_row(int(labels[j])), float(steering[j]), aug, rng
-            )
-            labels[j] = c.row
+        commands = [Command.from_row(int(row)) for row in labels]
+        images, commands, steering = augment_batch(images, commands, steering, aug, rng)
+        labels = np.array([c.row for c in commands], np.int64)
     return (
         to_input(torch.from_numpy(images)),
         torch.from_numpy(labels),

@@ -7,7 +7,12 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from phone_side.lab.training.augment import AugmentConfig, augment, flip_sample, jitter_colour
+from phone_side.lab.training.augment import (
+    AugmentConfig,
+    augment_batch,
+    flip_sample,
+    jitter_colours,
+)
 from phone_side.lab.training.loss import policy_loss
 from shared import Command
 
@@ -66,22 +71,26 @@ def test_augment_flip_always_and_never() -> None:
     image[:, :4] = 255  # bright on the left
     rng = np.random.default_rng(0)
     no_jitter = {"brightness": 0.0, "contrast": 0.0, "color": 0.0}
-    out, label, steering = augment(
-        image, Command.LEFT, -0.4, AugmentConfig(flip_prob=1.0, **no_jitter), rng
+    batch, steering = np.stack([image, image]), np.array([-0.4, 0.2], np.float32)
+    labels = [Command.LEFT, Command.MIDDLE]
+    out, flipped, s = augment_batch(
+        batch, labels, steering, AugmentConfig(flip_prob=1.0, **no_jitter), rng
     )
-    assert (label, steering) == (Command.RIGHT, 0.4) and out[:, -4:].min() == 255
-    out, label, steering = augment(
-        image, Command.LEFT, -0.4, AugmentConfig(flip_prob=0.0, **no_jitter), rng
+    assert flipped == [Command.RIGHT, Command.MIDDLE] and np.allclose(s, [0.4, -0.2])
+    assert out[:, :, -4:].min() == 255 and out[:, :, :4].max() == 0
+    out, kept, s = augment_batch(
+        batch, labels, steering, AugmentConfig(flip_prob=0.0, **no_jitter), rng
     )
-    assert (label, steering) == (Command.LEFT, -0.4) and np.array_equal(out, image)
+    assert kept == labels and np.allclose(s, steering) and np.array_equal(out, batch)
+    assert batch[:, :, :4].min() == 255  # the caller's arrays are left alone
 
 
 def test_jitter_stays_uint8_and_changes_brightness() -> None:
     image = np.full((8, 8, 3), 128, np.uint8)
     rng = np.random.default_rng(1)
-    outs = [jitter_colour(image, AugmentConfig(), rng) for _ in range(20)]
-    assert all(o.dtype == np.uint8 and o.shape == image.shape for o in outs)
-    assert len({int(o.mean()) for o in outs}) > 5
+    outs = jitter_colours(np.stack([image] * 20), AugmentConfig(), rng)
+    assert outs.dtype == np.uint8 and outs.shape == (20, *image.shape)
+    assert len({int(o.mean()) for o in outs}) > 5  # each frame drew its own
 
 
 def test_strong_augment_swaps_channels_greys_and_adds_noise() -> None:
@@ -90,14 +99,14 @@ def test_strong_augment_swaps_channels_greys_and_adds_noise() -> None:
     image = np.zeros((16, 32, 3), np.uint8)
     image[..., 0] = 200  # a red frame
     rng = np.random.default_rng(0)
-    outs = [jitter_colour(image, AUGMENT_PRESETS["strong"], rng) for _ in range(60)]
-    assert all(o.dtype == np.uint8 and o.shape == image.shape for o in outs)
+    outs = jitter_colours(np.stack([image] * 60), AUGMENT_PRESETS["strong"], rng)
+    assert outs.dtype == np.uint8 and outs.shape == (60, *image.shape)
     dominant = {int(o.reshape(-1, 3).mean(0).argmax()) for o in outs}
     assert dominant == {0, 1, 2}  # red became green and blue in some frames
     assert any(np.ptp(o.reshape(-1, 3).mean(0)) < 3 for o in outs)  # and grey in some
     assert any(o[..., 0].std() > 1 for o in outs)  # sensor noise
     # the basic preset keeps the old behaviour: the hue stays
-    basic = [jitter_colour(image, AugmentConfig(), rng) for _ in range(20)]
+    basic = jitter_colours(np.stack([image] * 20), AugmentConfig(), rng)
     assert {int(o.reshape(-1, 3).mean(0).argmax()) for o in basic} == {0}
 
 
