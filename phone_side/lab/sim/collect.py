@@ -10,6 +10,7 @@ it reached the goal. Rerunning into the same folder skips complete routes and re
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import re
@@ -35,7 +36,7 @@ class RoutePlan:
     index: int
     route_id: str
     scenario: str  # name or path, as given
-    side: Command
+    side: Command | None  # None: a course, each group on the oracle's side
     seed: int
 
 
@@ -82,10 +83,11 @@ class CollectSummary:
 
 
 def plan_routes(
-    scenarios: Sequence[str], routes: int, seed: int, prefix: str = ""
+    scenarios: Sequence[str], routes: int, seed: int, prefix: str = "", courses: bool = False
 ) -> list[RoutePlan]:
     """Route i takes the i-th (scenario, side) pair, cycling: S010 gives LEFT and RIGHT routes,
-    a scenario without blocking obstacles gives MIDDLE routes. prefix starts every route id."""
+    a scenario without blocking obstacles gives MIDDLE routes; with `courses` every scenario
+    is one course route, each group passed on the oracle's side. prefix starts every route id."""
     from phone_side.lab.sim.oracle import obstacle_groups
     from phone_side.lab.sim.scenario import load_scenario
 
@@ -93,12 +95,15 @@ def plan_routes(
     for name in scenarios:
         scenario = load_scenario(name)
         blocking = any(g.blocking for g in obstacle_groups(scenario))
-        sides = (Command.LEFT, Command.RIGHT) if blocking else (Command.MIDDLE,)
+        sides: tuple[Command | None, ...] = (
+            (None,) if courses else (Command.LEFT, Command.RIGHT) if blocking else (Command.MIDDLE,)
+        )
         pairs += [(name, scenario.name, side) for side in sides]
     plans = []
     for i in range(routes):
         given, name, side = pairs[i % len(pairs)]
-        route_id = f"{prefix}{i:04d}_{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}_{side.value.lower()}"
+        kind = "course" if side is None else side.value.lower()
+        route_id = f"{prefix}{i:04d}_{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}_{kind}"
         plans.append(RoutePlan(i, route_id, given, side, seed + i))
     return plans
 
@@ -117,6 +122,7 @@ def collect(
     height: int | None = None,
     policy: str | None = None,
     prefix: str = "",
+    courses: bool = False,
 ) -> CollectSummary:
     """Write `routes` routes into `out`, keeping complete ones already there.
 
@@ -126,10 +132,12 @@ def collect(
     policy: a model file that drives instead of the noisy expert, told each route's side as its
     instruction; the expert still labels every frame (DAgger: the policy's own mistakes become
     data), and a route that fails is kept up to its end. prefix: starts every route id.
+    courses: every scenario is one route, each group passed on the oracle's side (what the
+    policy meets when advised on a course: one side, then the other for the next group).
     """
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    plans = plan_routes(scenarios, routes, seed, prefix)
+    plans = plan_routes(scenarios, routes, seed, prefix, courses)
     job = _Job(out, control_hz, noise, camera, progress and workers == 1, width, height, policy)
     if workers <= 1:
         summary = job(plans)
@@ -173,15 +181,16 @@ class _Job:
         driver = None if self.policy is None else _PolicyDriver(self.policy)
         try:
             for plan in tqdm(plans, desc="routes", disable=not self.progress):
-                route_dir = self.out / plan.route_id
-                if route_dir.exists():
+                folders = route_folders(self.out, plan)
+                if folders:
                     try:
-                        if load_route(route_dir) is not None:
+                        if all(load_route(folder) is not None for folder in folders):
                             summary.skipped += 1
                             continue
                     except DatasetError as e:
                         log.warning("redoing %s: %s", plan.route_id, e)
-                    shutil.rmtree(route_dir)
+                    for folder in folders:
+                        shutil.rmtree(folder)
                 if sim is None or opened != plan.scenario:
                     if sim is not None:
                         sim.close()
@@ -221,6 +230,14 @@ class _PolicyDriver:
         return out.steering, out.throttle
 
 
+def route_folders(out: Path, plan: RoutePlan) -> list[Path]:
+    """The folders a plan's route is written to, as far as they exist: a course has one per
+    run of equal label."""
+    if plan.side is not None:
+        return [out / plan.route_id] if (out / plan.route_id).exists() else []
+    return sorted(out.glob(f"{plan.route_id}.*"))
+
+
 class _RouteFailed(Exception):
     """The noisy drive did not reach the goal; the route is discarded."""
 
@@ -232,7 +249,8 @@ def _record_with_retries(sim: Any, plan: RoutePlan, out: Path, noise: SteeringNo
             return record_route(sim, plan, seed, out, noise)
         except _RouteFailed as e:
             log.info("route %s seed %d failed (%s); retrying", plan.route_id, seed, e)
-            shutil.rmtree(out / plan.route_id, ignore_errors=True)
+            for folder in route_folders(out, plan):
+                shutil.rmtree(folder, ignore_errors=True)
     log.warning("route %s failed %d times; left out", plan.route_id, MAX_ATTEMPTS)
     return None
 
@@ -246,44 +264,52 @@ def record_route(
     driver: _PolicyDriver | None = None,
 ) -> int:
     """Drive one route and write the expert's labels. Without a driver the noisy expert drives
-    and a drive that fails raises _RouteFailed; with one, the driver drives and the route is
-    kept however it ends."""
+    and a drive that fails raises _RouteFailed; with one, the driver drives (told the route's
+    side, or on a course the oracle's side for the next group) and the route is kept however
+    it ends. A course is written as one route per run of equal label (`ID.00`, `ID.01`, ...):
+    a route has one label."""
     from phone_side.car.dataset import RouteWriter
     from phone_side.lab.sim.expert import Expert
 
     image = sim.reset(seed)
-    expert = Expert(sim, plan=plan.side)
+    expert = Expert(sim, plan="oracle" if plan.side is None else plan.side)
     nudge = NoiseProcess(noise, sim.dt_s, seed)
     extra = {
         "scenario": sim.scenario.name,
         "seed": seed,
-        "side": plan.side.value,
+        "side": "course" if plan.side is None else plan.side.value,
         "control_hz": sim.control_hz,
         "noise_scale": noise.scale,
         "driver": "expert" if driver is None else "policy",
     }
-    with RouteWriter(
-        out,
-        plan.route_id,
-        label=plan.side,
-        source="sim",
-        camera_profile=sim.camera_rig,
-        extra=extra,
-    ) as writer:
+    with contextlib.ExitStack() as stack:
+        writer: RouteWriter | None = None
+        frames = segments = 0
         while True:
-            steering, throttle, _ = expert.act()
+            steering, throttle, label = expert.act()
+            if writer is None or writer.label is not label:
+                if writer is not None:
+                    frames += writer.frames
+                    stack.close()  # the finished run of one label is a complete route
+                course_id = f"{plan.route_id}.{segments:02d}"
+                route_id = plan.route_id if plan.side is not None else course_id
+                segments += 1
+                writer = stack.enter_context(RouteWriter(
+                    out, route_id, label=label, source="sim", camera_profile=sim.camera_rig,
+                    extra=extra,
+                ))  # fmt: skip
             writer.add(image, round(sim.t_s * 1e9), steering, throttle)
             if driver is None:
                 result = sim.step(min(1.0, max(-1.0, steering + nudge())), throttle)
             else:
-                result = sim.step(*driver(image, plan.side))
+                result = sim.step(*driver(image, label))
             if result.done:
                 break
             image = result.image
         assert result.outcome is not None
         if driver is None and not result.outcome.success:
             raise _RouteFailed(f"{result.outcome.kind} {result.outcome.detail}")
-        return int(writer.frames)
+        return frames + writer.frames
 
 
 # ---- command line ---------------------------------------------------------------------------
@@ -326,6 +352,12 @@ def register(subparsers: Any) -> None:
         "frames: a DAgger round (docs/policy.md)",
     )
     parser.add_argument("--prefix", default="", help="start every route id with this")
+    parser.add_argument(
+        "--courses",
+        action="store_true",
+        help="drive each scenario as one course, every group on the oracle's side (written as "
+        "one route per run of equal label)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -347,6 +379,7 @@ def run(args: argparse.Namespace) -> int:
             workers=max(1, args.workers),
             policy=args.policy,
             prefix=args.prefix,
+            courses=args.courses,
             progress=not args.no_progress,
         )
     except KeyboardInterrupt:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -37,3 +38,20 @@ def test_collect_writes_routes_and_resumes(tmp_path: Path) -> None:
     again = collect(out, ["S010", "empty"], 4, width=32, height=16, progress=False)
     assert (again.skipped, again.written) == (2, 2)
     assert len(load_dataset(out).routes) == 4
+
+
+def test_a_course_is_one_route_per_run_of_equal_label(tmp_path: Path) -> None:
+    (plan,) = plan_routes(["zigzag"], 1, seed=0, courses=True)
+    assert plan.side is None and plan.route_id == "0000_zigzag_course"
+    out = tmp_path / "ds"
+    summary = collect(out, ["zigzag"], 1, width=32, height=16, progress=False, courses=True)
+    assert summary.written == 1 and not summary.failed
+    routes = sorted(load_dataset(out).routes, key=lambda r: r.id)
+    assert [r.id for r in routes] == [f"0000_zigzag_course.{k:02d}" for k in range(len(routes))]
+    labels = [r.label for r in routes]
+    assert {Command.LEFT, Command.RIGHT} <= set(labels)  # the zigzag's groups go both ways
+    assert all(a is not b for a, b in itertools.pairwise(labels))  # a new route at each change
+    assert sum(len(r.frames) for r in routes) == summary.frames
+    assert {r.extra["side"] for r in routes} == {"course"}
+    again = collect(out, ["zigzag"], 1, width=32, height=16, progress=False, courses=True)
+    assert (again.skipped, again.written) == (1, 0)
