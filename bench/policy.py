@@ -65,7 +65,7 @@ def train_samples_per_s(net: PolicyNet, batch: int, steps: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES))
-    parser.add_argument("--train-sizes", nargs="*", default=["micro", "mini"])
+    parser.add_argument("--train-sizes", nargs="*", default=["micro", "micro-half", "mini"])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--iters", type=int, default=100, help="timed forward calls per size")
     parser.add_argument("--batch", type=int, default=32, help="training batch size")

@@ -28,12 +28,12 @@ class Recipe:
     description: str
     scenes: int = 20  # `single` scenes (a LEFT and a RIGHT route each) and `empty` ones (MIDDLE)
     dagger_rounds: int = 2
-    dagger_scenes: int = 12  # fresh scenes of each family per round
-    epochs: int = 5
-    dagger_epochs: int = 2
+    dagger_scenes: int = 16  # fresh scenes of each family per round
+    epochs: int = 8
+    dagger_epochs: int = 3
     hz: float = 15.0  # recording rate: neighbouring frames at 30 Hz are near copies
     camera: str = "iphone"
-    size: str = "micro"
+    size: str = "micro-half"  # a quarter of micro's tokens: four times the epochs an hour gives
     augment: str = "strong"
     input_norm: str = "per_image"
     lr: float = 1e-3

@@ -16,7 +16,9 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--data", required=True, help="dataset folder of routes")
     p.add_argument("--out", required=True, help="model file to write (.pt)")
-    p.add_argument("--size", default="micro", help="backbone size: micro, mini, tiny, small, base")
+    p.add_argument(
+        "--size", default="micro", help="backbone size: micro, micro-half, mini, tiny, small, base"
+    )
     p.add_argument("--pretrained", help="local torchvision/timm ViT state dict for the backbone")
     p.add_argument("--camera-profile", help="override the profile the routes name")
     p.add_argument("--epochs", type=int, default=12)
