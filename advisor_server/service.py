@@ -343,6 +343,8 @@ class AdvisorServer:
             t_server_done_ns=t_done_ns,
             reasoning=_bounded(reasoning),
             valid_for_m=advice.valid_for_m,
+            then_command=advice.then_command,
+            then_valid_for_m=advice.then_valid_for_m,
         )
 
     def _publish(self, instruction: Instruction) -> None:
@@ -492,11 +494,22 @@ def _invalid_advice(advice: object) -> str | None:
         type(confidence) not in (int, float) or not 0.0 <= confidence <= 1.0
     ):
         return f"confidence {confidence!r:.40} is not a number in 0..1"
-    valid_for_m = advice.valid_for_m
-    if valid_for_m is not None and (
-        type(valid_for_m) not in (int, float) or not 0.0 <= valid_for_m < math.inf
+    for name in ("valid_for_m", "then_valid_for_m"):
+        metres = getattr(advice, name)
+        if metres is not None and (type(metres) not in (int, float) or not 0 <= metres < math.inf):
+            return f"{name} {metres!r:.40} is not a finite number >= 0"
+    if advice.then_command is not None and (
+        not isinstance(advice.then_command, Command)
+        or advice.command is None
+        or advice.valid_for_m is None
+        or (advice.then_valid_for_m or math.inf) < advice.valid_for_m
     ):
-        return f"valid_for_m {valid_for_m!r:.40} is not a finite number >= 0"
+        return (
+            f"then_command {advice.then_command!r:.40} is not a Command following a command, "
+            "its valid_for_m and a then_valid_for_m no shorter"
+        )
+    if advice.then_valid_for_m is not None and advice.then_command is None:
+        return "then_valid_for_m without a then_command"
     return None
 
 

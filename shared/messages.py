@@ -275,6 +275,20 @@ class Instruction(Message):
     # how far past the frame's capture point the command holds (the decision it is about is
     # then passed), so a car can age advice by the distance it drove; None: not known
     valid_for_m: float | None = _field(_optional(_non_negative_float), default=None)
+    # the next decision, when the advisor sees it: the command from valid_for_m on, up to
+    # then_valid_for_m past the capture point (None: the car's own reach past valid_for_m),
+    # so a car need not wait for a fresh answer at every decision
+    then_command: Command | None = _field(_optional(_one_of(Command)), default=None)
+    then_valid_for_m: float | None = _field(_optional(_non_negative_float), default=None)
+
+    def __post_init__(self) -> None:
+        Message.__post_init__(self)  # not super(): slots dataclasses lose its cell
+        if self.then_command is not None and (self.command is None or self.valid_for_m is None):
+            raise _bad("then_command", "needs a command and its valid_for_m to follow")
+        if self.then_valid_for_m is not None and (
+            self.then_command is None or self.then_valid_for_m < (self.valid_for_m or 0.0)
+        ):
+            raise _bad("then_valid_for_m", "needs then_command and must be >= valid_for_m")
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)

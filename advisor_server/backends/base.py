@@ -39,6 +39,8 @@ class Advice:
     reason: str | None = None
     confidence: float | None = None
     valid_for_m: float | None = None  # metres past the frame's capture the command holds
+    then_command: Command | None = None  # the next decision's command, from valid_for_m on ...
+    then_valid_for_m: float | None = None  # ... up to this far past the capture
 
 
 class BackendError(Exception):

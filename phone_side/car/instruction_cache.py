@@ -14,6 +14,9 @@ Rules (design brief section 3, docs/protocol.md):
 - distance: an instruction holds for the metres its answer says (`valid_for_m`: the obstacles
   it is about are passed by then), or the car's own reach when it does not say, counted on the
   car's odometer from its frame's capture; past that it is never used, however fresh;
+- an answer that names the next decision (`then_command`) holds that command from where its
+  first one ends up to `then_valid_for_m` (or the car's reach beyond), so the car need not wait
+  for a fresh answer at each decision;
 - a nil command refreshes advisor liveness and changes no command.
 
 The cache is single-threaded: the control loop offers payloads it drained from the link. It
@@ -41,13 +44,15 @@ LATENCY_SMOOTHING = 0.2  # weight of the newest answer's latency in the running 
 @dataclass(frozen=True, slots=True)
 class Held:
     """The instruction in use: its command, the frame it answers, where that frame was taken
-    (odometer reading) and how far past there the command holds."""
+    (odometer reading) and how far past there the command holds; `then`: the next decision the
+    same answer named, holding from there on."""
 
     command: Command
     frame_seq: int
     t_capture_ns: int
     odometer_m: float = 0.0
     reach_m: float = math.inf
+    then: Held | None = None
 
     def age_ns(self, now_ns: int) -> int:
         return now_ns - self.t_capture_ns
@@ -223,33 +228,39 @@ class InstructionCache:
             )
         self.accepted += 1
         if instruction.command is not None:
-            reach_m = instruction.valid_for_m
-            self._held = Held(
-                instruction.command, seq, t_capture_ns, self.sent.odometer_at(seq, t_capture_ns),
-                self.reach_m if reach_m is None else reach_m,
-            )  # fmt: skip
+            odometer_m = self.sent.odometer_at(seq, t_capture_ns)
+            reach_m = self.reach_m if instruction.valid_for_m is None else instruction.valid_for_m
+            then = None
+            if instruction.then_command is not None:
+                then_reach_m = instruction.then_valid_for_m
+                then = Held(
+                    instruction.then_command, seq, t_capture_ns, odometer_m,
+                    reach_m + self.reach_m if then_reach_m is None else then_reach_m,
+                )  # fmt: skip
+            self._held = Held(instruction.command, seq, t_capture_ns, odometer_m, reach_m, then)
             if instruction.command is not Command.MIDDLE:
                 self._side = self._held
         return True
 
     def current(self, odometer_m: float = 0.0) -> Held | None:
-        """The instruction in use at odometer reading `odometer_m`, or None when there is none,
+        """The instruction in use at odometer reading `odometer_m` (its first command, or the
+        next decision it named once the car drove past the first), or None when there is none,
         it is older than max age, or the car drove past where it holds."""
         return self._usable(self._held, odometer_m)
 
     def side(self, odometer_m: float) -> Held | None:
         """The newest LEFT or RIGHT instruction, while still usable: the side a MIDDLE must not
         undo while the car still sees the obstacle (ControlLoop.step)."""
-        return self._usable(self._side, odometer_m)
+        side = self._usable(self._side, odometer_m)
+        return None if side is None or side.command is Command.MIDDLE else side
 
     def _usable(self, held: Held | None, odometer_m: float) -> Held | None:
-        if (
-            held is None
-            or held.age_ns(self.clock.now_ns()) > self.max_age_ns
-            or held.left_m(odometer_m) < 0
-        ):
+        if held is None or held.age_ns(self.clock.now_ns()) > self.max_age_ns:
             return None
-        return held
+        if held.left_m(odometer_m) >= 0:
+            return held
+        then = held.then
+        return then if then is not None and then.left_m(odometer_m) >= 0 else None
 
     def unanswered(self) -> int:
         """Frames sent and not answered yet; a frame older than max age no longer counts."""

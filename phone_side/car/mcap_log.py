@@ -105,7 +105,8 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             frame_seq={"type": "integer"}, t_capture_ns={"type": "integer"},
             command=_MAYBE_COMMAND, confidence=_MAYBE_NUMBER, backend={"type": "string"},
             model={"type": "string"}, server={"type": "string"}, reasoning=_MAYBE_TEXT,
-            valid_for_m=_MAYBE_NUMBER, latency_s=_NUMBER,
+            valid_for_m=_MAYBE_NUMBER, then_command=_MAYBE_COMMAND, then_valid_for_m=_MAYBE_NUMBER,
+            latency_s=_NUMBER,
         ),
     ),
     "/telemetry": (
@@ -218,6 +219,7 @@ def _answer(instruction: Instruction, now_ns: int) -> dict[str, Any]:
     keep = SCHEMAS["/advisor/instruction"][1]["properties"]
     message = {k: v for k, v in dataclasses.asdict(instruction).items() if k in keep}
     message["command"] = _value(instruction.command)
+    message["then_command"] = _value(instruction.then_command)
     message["latency_s"] = (now_ns - instruction.t_capture_ns) / 1e9
     return message
 

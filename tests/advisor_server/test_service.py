@@ -38,6 +38,17 @@ def test_oracle_says_how_far_its_answer_holds(start_server: Start, car: Car) -> 
     assert answers["car-2"].valid_for_m is None and answers["car-2"].command is Command.RIGHT
 
 
+def test_oracle_names_the_next_decision_when_the_frame_does(start_server: Start, car: Car) -> None:
+    start_server()
+    ahead = {"oracle": "RIGHT", "oracle_valid_for_m": 2.5}
+    car.send(frame("car-1", 1, {**ahead, "oracle_then": "LEFT", "oracle_then_valid_for_m": 6.0}))
+    car.send(frame("car-2", 1, {**ahead, "oracle_then": "LEFT", "oracle_then_valid_for_m": 1.0}))
+    answers = {a.vehicle: a for a in car.collect(2)}
+    assert (answers["car-1"].then_command, answers["car-1"].then_valid_for_m) == (Command.LEFT, 6.0)
+    assert answers["car-2"].then_command is None, "a next decision ending before this one"
+    assert answers["car-2"].command is Command.RIGHT
+
+
 def test_no_oracle_label_gives_nil_with_reason(start_server: Start, car: Car) -> None:
     server = start_server()
     car.send(frame("car-1", 1))

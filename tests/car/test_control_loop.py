@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import threading
+from dataclasses import replace
 from typing import Any
 
 import pytest
@@ -250,6 +251,20 @@ def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
     assert modes[0] is Mode.ADVISED
     assert modes[-1] is Mode.FALLBACK, "0.8 m driven: the 0.5 m answer no longer holds"
     assert 0.5 < rig.loop.odometer.distance_m() < 0.8  # then it waited, slower
+
+
+def test_an_answer_naming_the_next_decision_drives_on_past_the_first() -> None:
+    rig = Rig(DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0)
+    rig.tick()
+    job = rig.link.frames[0]
+    answer = instruction_for(job.seq, job.t_capture_ns, Command.RIGHT, valid_for_m=0.5)
+    rig.link.instructions.append(
+        encode(replace(answer, then_command=Command.LEFT, then_valid_for_m=5.0))
+    )
+    decisions = [rig.tick().decision for _ in range(30)]  # 0.8 m: past the first command
+    assert all(d.mode is Mode.ADVISED for d in decisions), "no wait between the two"
+    assert decisions[0].command is Command.RIGHT and decisions[-1].command is Command.LEFT
+    assert decisions[-1].throttle == pytest.approx(0.8)
 
 
 def test_the_advisor_is_asked_seldom_where_no_decision_is_ahead() -> None:

@@ -3,12 +3,14 @@ replies (out of order, duplicated, forged, replayed), and clock advances."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from phone_side.car.instruction_cache import InstructionCache
+from phone_side.car.instruction_cache import Held, InstructionCache
 from shared import Command, Instruction, ManualClock, encode
 from tests.car.helpers import VEHICLE, instruction_for
 
@@ -47,6 +49,33 @@ def test_advice_holds_for_the_distance_it_says_then_for_the_cars_reach() -> None
     assert cache.current(odometer_m=10.1) is None
     clock.advance_ns(30_000 * MS)  # and time still ages it, standing still
     assert cache.current(odometer_m=8.0) is None
+
+
+def test_an_answer_naming_the_next_decision_holds_it_from_where_the_first_ends() -> None:
+    clock = ManualClock(10 * MS)
+    cache = InstructionCache(VEHICLE, clock, max_age_s=30.0, reach_m=2.0)
+    cache.note_sent(1, 10 * MS, odometer_m=5.0)
+    clock.advance_ns(8000 * MS)
+    answer = instruction_for(1, 10 * MS, Command.RIGHT, valid_for_m=3.0)
+    assert cache.offer(replace(answer, then_command=Command.LEFT, then_valid_for_m=6.0))
+    assert [cache.current(odometer_m=m) for m in (7.9, 8.1, 10.9, 11.1)] == [
+        Held(Command.RIGHT, 1, 10 * MS, 5.0, 3.0, Held(Command.LEFT, 1, 10 * MS, 5.0, 6.0)),
+        Held(Command.LEFT, 1, 10 * MS, 5.0, 6.0),
+        Held(Command.LEFT, 1, 10 * MS, 5.0, 6.0),
+        None,
+    ]
+    side = cache.side(odometer_m=9.0)
+    assert side is not None and side.command is Command.LEFT, "the side in effect, not the first"
+    # an answer that does not say how far its next decision holds: the car's reach beyond
+    cache.note_sent(2, 20 * MS, odometer_m=11.0)
+    answer = instruction_for(2, 20 * MS, Command.LEFT, valid_for_m=1.0)
+    assert cache.offer(replace(answer, then_command=Command.MIDDLE))
+    then = cache.current(odometer_m=13.9)
+    assert then is not None and then.command is Command.MIDDLE
+    assert cache.side(odometer_m=13.9) is None, "a MIDDLE in effect is no side to keep"
+    assert cache.current(odometer_m=14.1) is None
+    clock.advance_ns(30_000 * MS)  # time ages both parts
+    assert cache.current(odometer_m=11.5) is None
 
 
 def test_answer_latency_is_estimated_from_the_answers() -> None:

@@ -185,6 +185,25 @@ def test_instruction_rules() -> None:
     assert _reject(missing).reason == "missing_field"
 
 
+def test_the_next_decision_follows_a_command_that_says_where_it_ends() -> None:
+    good = Instruction(
+        vehicle="car-1", frame_seq=1, t_capture_ns=2, command=Command.RIGHT, backend="oracle",
+        model="m", server="s", t_server_recv_ns=3, t_server_done_ns=4, valid_for_m=2.0,
+        then_command=Command.LEFT, then_valid_for_m=5.5,
+    )  # fmt: skip
+    assert decode(encode(good)) == good
+    wire = good.to_map()
+    assert decode(msgpack.packb({**wire, "then_valid_for_m": None})) is not None  # car's reach
+    for broken, field in (
+        ({"valid_for_m": None}, "then_command"),  # from where would it hold?
+        ({"command": None}, "then_command"),
+        ({"then_valid_for_m": 1.5}, "then_valid_for_m"),  # it ends before the first one does
+        ({"then_command": None}, "then_valid_for_m"),
+    ):
+        error = _reject({**wire, **broken})
+        assert error.reason == "bad_field" and field in str(error), (broken, error)
+
+
 def test_telemetry_and_control_ranges() -> None:
     telemetry = Telemetry(
         vehicle="c", t_ns=1, mode=Mode.FALLBACK, steering=-1, throttle=0, loop_hz=30

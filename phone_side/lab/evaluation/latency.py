@@ -155,18 +155,24 @@ class LatencyGate:
     def _maybe_flip(self, answer: Instruction) -> Instruction:
         if answer.command is None:
             return answer
+        commands = list(Command)
         if self.error_run_s > 0:
             step = self._run_step(answer.t_capture_ns)
             if not step:
                 return answer
-            commands = list(Command)
-            wrong = commands[(commands.index(answer.command) + step) % len(commands)]
         elif self._rng.random() < self.error_rate:
             wrong = self._rng.choice([c for c in Command if c is not answer.command])
+            step = commands.index(wrong) - commands.index(answer.command)
         else:
             return answer
         self.flipped += 1
-        return dataclasses.replace(answer, command=wrong)
+
+        def turned(command: Command) -> Command:
+            return commands[(commands.index(command) + step) % len(commands)]
+
+        # a misread scene is misread whole: the next decision it names too
+        then = None if answer.then_command is None else turned(answer.then_command)
+        return dataclasses.replace(answer, command=turned(answer.command), then_command=then)
 
     def _run_step(self, t_capture_ns: int) -> int:
         """Move the run chain to `t_capture_ns`; the step of the misreading then, or 0."""

@@ -182,11 +182,16 @@ class HallwaySim:
     def frame_meta(self) -> dict[str, Any]:
         """Ground truth for a wire Frame's `meta` (msgpack-able: str, float, int only)."""
         x_m, y_m, yaw = (float(v) for v in self.pose)  # plain floats: numpy's are not msgpack
+        end_x_m = self.scenario.hallway.length_m
+        then = oracle.then_at(self.groups, x_m, end_x_m, self.car)
         return {
             "scenario": self.scenario.name,
             "oracle": self.oracle_command().value,
-            "oracle_valid_for_m": round(
-                oracle.span_at(self.groups, x_m, self.scenario.hallway.length_m, self.car), 3
+            "oracle_valid_for_m": round(oracle.span_at(self.groups, x_m, end_x_m, self.car), 3),
+            **(
+                {}
+                if then is None
+                else {"oracle_then": then[0].value, "oracle_then_valid_for_m": round(then[1], 3)}
             ),
             "t_sim_s": round(float(self.t_s), 6),
             "x_m": round(x_m, 4),

@@ -16,6 +16,9 @@ Definitions (all in the hallway frame, y positive = left):
   front; MIDDLE when there is none. Ties go RIGHT.
 - span at a pose: how far down the hallway the car may drive before that command changes (the
   group is passed, or the next one comes within LOOKAHEAD_M), sent as the answer's validity.
+- then at a pose: the command after that span and how far it holds, when the group it is about
+  lies within HORIZON_M of the car's front (what a camera there could see down the hall), so an
+  answer can name the next decision before the car reaches it.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ CORRIDOR_HALF_M = 0.2  # car half width (0.1) plus 0.1 m of margin
 GROUP_GAP_M = 0.6
 LOOKAHEAD_M = 4.0
 PASSED_MARGIN_M = 0.05
+HORIZON_M = 6.0
+_PAST_M = 1e-6  # a step over the end of a span, into the next one
 
 
 @dataclass(frozen=True)
@@ -164,3 +169,19 @@ def span_at(groups: tuple[Group, ...], x_m: float, end_x_m: float, car: CarSpec 
         if g.blocking and g.x_min_m - (x_m + car.half_length_m) >= LOOKAHEAD_M:
             return g.x_min_m - LOOKAHEAD_M - car.half_length_m - x_m
     return max(0.0, end_x_m - x_m)
+
+
+def then_at(
+    groups: tuple[Group, ...], x_m: float, end_x_m: float, car: CarSpec = CAR
+) -> tuple[Command, float] | None:
+    """The command after `command_at`'s span at x_m, and metres from x_m to where it changes
+    in turn; None past `end_x_m` or when its group lies beyond HORIZON_M of the car's front."""
+    span = span_at(groups, x_m, end_x_m, car)
+    x_next = x_m + span + _PAST_M
+    if x_next >= end_x_m:
+        return None
+    group = next_group(groups, x_next, car)
+    if group is not None and group.x_min_m - (x_m + car.half_length_m) > HORIZON_M:
+        return None
+    command = Command.MIDDLE if group is None else group.side
+    return command, span + span_at(groups, x_next, end_x_m, car)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -114,6 +115,19 @@ def test_errors_in_runs_keep_the_rate_and_come_in_runs_of_about_that_length() ->
     mean_run_s = sum(lengths) / len(lengths) * period_ns / 1e9
     assert 0.8 < mean_run_s < 1.3, mean_run_s
     assert gate.flipped == sum(lengths)
+
+
+def test_a_misreading_turns_the_next_decision_too() -> None:
+    gate = LatencyGate(0.0, error_rate=1.0, seed=5)
+    for seq in range(20):
+        gate.sent(seq, seq * MS)
+        answer = _answer(seq, seq * MS, Command.LEFT)
+        gate.arrived(replace(answer, valid_for_m=1.0, then_command=Command.RIGHT))
+    commands = list(Command)
+    for answer in gate.release(10**12):
+        assert answer.command is not Command.LEFT and answer.then_command is not None
+        step = commands.index(answer.command) - commands.index(Command.LEFT)
+        assert commands.index(answer.then_command) == (commands.index(Command.RIGHT) + step) % 3
 
 
 def test_a_new_episode_starts_the_run_chain_afresh() -> None:

@@ -6,8 +6,9 @@ import math
 
 import pytest
 
+from phone_side.lab.sim.car import CAR
 from phone_side.lab.sim.motion import pose_at
-from phone_side.lab.sim.oracle import command_at, obstacle_groups, span_at
+from phone_side.lab.sim.oracle import HORIZON_M, command_at, obstacle_groups, span_at, then_at
 from phone_side.lab.sim.scenario import load_scenario
 from shared import Command
 
@@ -63,6 +64,22 @@ def test_span_is_how_far_the_command_holds() -> None:
         if x_m + span_m < end_m:
             assert command_at(groups, x_m + span_m + 0.01) is not command_at(groups, x_m)
     assert span_at(groups, 12.0, end_m) == pytest.approx(end_m - 12.0)  # MIDDLE to the end
+
+
+def test_then_names_the_next_decision_once_the_camera_could_see_it() -> None:
+    scenario = load_scenario("zigzag")  # RIGHT of the group at 3.45-4.04, LEFT of 8.25-8.65
+    groups, end_m = obstacle_groups(scenario), scenario.hallway.length_m
+    assert then_at(groups, 0.3, end_m) is None, "the second group is beyond the horizon"
+    assert groups[2].x_min_m - (2.5 + CAR.half_length_m) < HORIZON_M
+    then = then_at(groups, 2.5, end_m)
+    assert then is not None and then[0] is Command.LEFT
+    span_m = span_at(groups, 2.5, end_m)
+    assert command_at(groups, 2.5 + then[1] - 0.01) is Command.LEFT
+    assert command_at(groups, 2.5 + then[1] + 0.01) is Command.MIDDLE
+    assert then[1] > span_m
+    after_last = then_at(groups, 6.0, end_m)  # LEFT now, then MIDDLE to the hall's end
+    assert after_last == (Command.MIDDLE, pytest.approx(end_m - 6.0))
+    assert then_at(groups, 9.5, end_m) is None, "MIDDLE to the end: nothing follows"
 
 
 def test_motion_scripts() -> None:
