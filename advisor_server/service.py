@@ -502,7 +502,7 @@ def _invalid_advice(advice: object) -> str | None:
         not isinstance(advice.then_command, Command)
         or advice.command is None
         or advice.valid_for_m is None
-        or (advice.then_valid_for_m or math.inf) < advice.valid_for_m
+        or (advice.then_valid_for_m is not None and advice.then_valid_for_m < advice.valid_for_m)
     ):
         return (
             f"then_command {advice.then_command!r:.40} is not a Command following a command, "

@@ -41,6 +41,15 @@ GARBAGE: list[Any] = [
     Advice(Command.LEFT, "confidence not a number", confidence=math.nan),
     Advice(Command.LEFT, b"bytes for text"),  # type: ignore[arg-type]  # garbage on purpose
     Advice(None, "nil with a reason that is not a string", reason=3),  # type: ignore[arg-type]  # garbage
+    Advice(Command.LEFT, "a next decision with no end to follow", then_command=Command.RIGHT),
+    Advice(
+        Command.LEFT,
+        "a next decision ending first",
+        valid_for_m=2.0,
+        then_command=Command.RIGHT,
+        then_valid_for_m=0.0,
+    ),
+    Advice(Command.LEFT, "an end with no next decision", valid_for_m=2.0, then_valid_for_m=3.0),
 ]
 
 
