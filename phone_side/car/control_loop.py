@@ -208,7 +208,7 @@ class ControlLoop:
         self._split_policy = policy if isinstance(policy, SplitPolicy) else None
         self.cache = InstructionCache(
             vehicle, clock, max_age_s=settings.max_age_s, reach_m=settings.advice_reach_m,
-            max_send_hz=settings.rate_hz,
+            max_send_hz=settings.rate_hz, use_then=settings.next_decision == "use",
         )  # fmt: skip
         self.watchdog = Watchdog(
             max_missed_deadlines=settings.missed_deadlines_limit(stepped=stepped),

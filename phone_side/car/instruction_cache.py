@@ -156,6 +156,7 @@ class InstructionCache:
         max_age_s: float,
         reach_m: float = math.inf,
         max_send_hz: float = MAX_SEND_HZ,
+        use_then: bool = True,
     ) -> None:
         if max_age_s <= 0:
             raise ValueError("max_age_s must be > 0")
@@ -166,6 +167,7 @@ class InstructionCache:
         self.max_age_ns = round(max_age_s * 1e9)
         self.reach_m = reach_m  # for answers that do not say how far they hold
         self.max_send_hz = max_send_hz
+        self.use_then = use_then  # False: an answer's next decision is not held
         # Remember sent frames for as long as an answer to them could still be used.
         self.sent = SentFrames(self.max_age_ns, max_send_hz)
         self.rejected: collections.Counter[str] = collections.Counter(
@@ -231,7 +233,7 @@ class InstructionCache:
             odometer_m = self.sent.odometer_at(seq, t_capture_ns)
             reach_m = self.reach_m if instruction.valid_for_m is None else instruction.valid_for_m
             then = None
-            if instruction.then_command is not None:
+            if instruction.then_command is not None and self.use_then:
                 then_reach_m = instruction.then_valid_for_m
                 then = Held(
                     instruction.then_command, seq, t_capture_ns, odometer_m,

@@ -10,6 +10,8 @@ from shared import setting
 
 # What an advisor's MIDDLE does while the policy sees a decision ahead (docs/car.md).
 MiddleAhead = Literal["keep-side", "follow"]
+# Whether the car drives on the next decision an answer names (docs/car.md).
+NextDecision = Literal["wait", "use"]
 
 # Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
 # so a late tick harms nothing there and the stop is off.
@@ -49,6 +51,11 @@ class DriveSettings:
     middle_ahead: MiddleAhead = setting(
         "keep-side", "an advisor's MIDDLE while the policy sees a decision ahead: keep-side "
         "drives on the newest LEFT / RIGHT still held (a misread obstacle), follow obeys it",
+    )  # fmt: skip
+    next_decision: NextDecision = setting(
+        "wait", "an answer's next decision (then_command): use drives on it once past the first "
+        "(faster with a slow advisor, but one misread answer then decides two groups); wait "
+        "asks a fresh answer for each",
     )  # fmt: skip
     wait_throttle_scale: float = setting(
         0.25, "throttle factor while a decision is ahead and no usable instruction is held",

@@ -253,8 +253,9 @@ def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
     assert 0.5 < rig.loop.odometer.distance_m() < 0.8  # then it waited, slower
 
 
-def test_an_answer_naming_the_next_decision_drives_on_past_the_first() -> None:
-    rig = Rig(DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0)
+@pytest.mark.parametrize("next_decision", ["use", "wait"])
+def test_an_answer_naming_the_next_decision_drives_on_past_the_first(next_decision: str) -> None:
+    rig = Rig(DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0, next_decision=next_decision)
     rig.tick()
     job = rig.link.frames[0]
     answer = instruction_for(job.seq, job.t_capture_ns, Command.RIGHT, valid_for_m=0.5)
@@ -262,9 +263,13 @@ def test_an_answer_naming_the_next_decision_drives_on_past_the_first() -> None:
         encode(replace(answer, then_command=Command.LEFT, then_valid_for_m=5.0))
     )
     decisions = [rig.tick().decision for _ in range(30)]  # 0.8 m: past the first command
-    assert all(d.mode is Mode.ADVISED for d in decisions), "no wait between the two"
-    assert decisions[0].command is Command.RIGHT and decisions[-1].command is Command.LEFT
-    assert decisions[-1].throttle == pytest.approx(0.8)
+    assert decisions[0].command is Command.RIGHT
+    if next_decision == "use":
+        assert all(d.mode is Mode.ADVISED for d in decisions), "no wait between the two"
+        assert decisions[-1].command is Command.LEFT
+        assert decisions[-1].throttle == pytest.approx(0.8)
+    else:
+        assert decisions[-1].mode is Mode.FALLBACK and decisions[-1].waiting, "a fresh answer"
 
 
 def test_the_advisor_is_asked_seldom_where_no_decision_is_ahead() -> None:
