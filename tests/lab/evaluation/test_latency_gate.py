@@ -125,7 +125,8 @@ def test_a_misreading_turns_the_next_decision_too() -> None:
         gate.arrived(replace(answer, valid_for_m=1.0, then_command=Command.RIGHT))
     commands = list(Command)
     for answer in gate.release(10**12):
-        assert answer.command is not Command.LEFT and answer.then_command is not None
+        assert answer.command is not None and answer.then_command is not None
+        assert answer.command is not Command.LEFT
         step = commands.index(answer.command) - commands.index(Command.LEFT)
         assert commands.index(answer.then_command) == (commands.index(Command.RIGHT) + step) % 3
 

@@ -78,7 +78,8 @@ def test_then_names_the_next_decision_once_the_camera_could_see_it() -> None:
     assert command_at(groups, 2.5 + then[1] + 0.01) is Command.MIDDLE
     assert then[1] > span_m
     after_last = then_at(groups, 6.0, end_m)  # LEFT now, then MIDDLE to the hall's end
-    assert after_last == (Command.MIDDLE, pytest.approx(end_m - 6.0))
+    assert after_last is not None and after_last[0] is Command.MIDDLE
+    assert after_last[1] == pytest.approx(end_m - 6.0)
     assert then_at(groups, 9.5, end_m) is None, "MIDDLE to the end: nothing follows"
 
 
