@@ -38,6 +38,7 @@ from shared import (
     decode_as,
     decode_jpeg,
     encode,
+    next_decision_problem,
     open_session,
     undeclare,
 )
@@ -498,19 +499,12 @@ def _invalid_advice(advice: object) -> str | None:
         metres = getattr(advice, name)
         if metres is not None and (type(metres) not in (int, float) or not 0 <= metres < math.inf):
             return f"{name} {metres!r:.40} is not a finite number >= 0"
-    if advice.then_command is not None and (
-        not isinstance(advice.then_command, Command)
-        or advice.command is None
-        or advice.valid_for_m is None
-        or (advice.then_valid_for_m is not None and advice.then_valid_for_m < advice.valid_for_m)
-    ):
-        return (
-            f"then_command {advice.then_command!r:.40} is not a Command following a command, "
-            "its valid_for_m and a then_valid_for_m no shorter"
-        )
-    if advice.then_valid_for_m is not None and advice.then_command is None:
-        return "then_valid_for_m without a then_command"
-    return None
+    if advice.then_command is not None and not isinstance(advice.then_command, Command):
+        return f"then_command {advice.then_command!r:.40} is not a Command"
+    problem = next_decision_problem(
+        advice.command, advice.valid_for_m, advice.then_command, advice.then_valid_for_m
+    )
+    return None if problem is None else ": ".join(problem)
 
 
 def _bounded(text: str) -> str:

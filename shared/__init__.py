@@ -23,6 +23,7 @@ from shared.messages import (
     Message,
     Mode,
     Telemetry,
+    next_decision_problem,
 )
 from shared.session import (
     SessionConfig,
@@ -85,6 +86,7 @@ __all__ = [
     "is_valid_id",
     "missing_extra",
     "missing_for",
+    "next_decision_problem",
     "open_session",
     "session_config_from_args",
     "setting",

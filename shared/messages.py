@@ -283,12 +283,27 @@ class Instruction(Message):
 
     def __post_init__(self) -> None:
         Message.__post_init__(self)  # not super(): slots dataclasses lose its cell
-        if self.then_command is not None and (self.command is None or self.valid_for_m is None):
-            raise _bad("then_command", "needs a command and its valid_for_m to follow")
-        if self.then_valid_for_m is not None and (
-            self.then_command is None or self.then_valid_for_m < (self.valid_for_m or 0.0)
-        ):
-            raise _bad("then_valid_for_m", "needs then_command and must be >= valid_for_m")
+        problem = next_decision_problem(
+            self.command, self.valid_for_m, self.then_command, self.then_valid_for_m
+        )
+        if problem is not None:
+            raise _bad(*problem)
+
+
+def next_decision_problem(
+    command: object, valid_for_m: float | None, then_command: object, then_valid_for_m: float | None
+) -> tuple[str, str] | None:
+    """(field, why) when an answer's next decision cannot follow its command, else None: a
+    then_command needs a command and its valid_for_m, a then_valid_for_m needs a then_command
+    and ends no sooner than valid_for_m. Shared by the decoder and a server checking its
+    backends' answers."""
+    if then_command is not None and (command is None or valid_for_m is None):
+        return "then_command", "needs a command and its valid_for_m to follow"
+    if then_valid_for_m is not None and (
+        then_command is None or then_valid_for_m < (valid_for_m or 0.0)
+    ):
+        return "then_valid_for_m", "needs then_command and must be >= valid_for_m"
+    return None
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)

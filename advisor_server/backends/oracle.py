@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from advisor_server.backends.base import Advice, AdviceRequest
-from shared import Command
+from shared import Command, next_decision_problem
 
 META_KEY = "oracle"
 SPAN_KEY = "oracle_valid_for_m"  # how far the car may drive before the answer changes
@@ -28,10 +28,8 @@ class OracleBackend:
         valid_for_m = _metres(meta.get(SPAN_KEY))
         then_command = _command(meta.get(THEN_KEY))
         then_valid_for_m = _metres(meta.get(THEN_SPAN_KEY))
-        if (
-            then_command is None
-            or valid_for_m is None
-            or (then_valid_for_m is not None and then_valid_for_m < valid_for_m)
+        if then_command is None or next_decision_problem(
+            command, valid_for_m, then_command, then_valid_for_m
         ):
             then_command = then_valid_for_m = None  # a next decision that cannot follow this one
         text = f"oracle: {command.value}" + (f", then {then_command.value}" if then_command else "")
