@@ -291,7 +291,9 @@ def record_route(
                 if writer is not None:
                     frames += writer.frames
                     stack.close()  # the finished run of one label is a complete route
-                route_id = plan.route_id if plan.side else f"{plan.route_id}.{segments:02d}"
+                route_id = (
+                    plan.route_id if plan.side is not None else f"{plan.route_id}.{segments:02d}"
+                )
                 segments += 1
                 writer = stack.enter_context(RouteWriter(
                     out, route_id, label=label, source="sim", camera_profile=sim.camera_rig,
