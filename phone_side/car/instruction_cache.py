@@ -16,7 +16,10 @@ Rules (design brief section 3, docs/protocol.md):
   car's odometer from its frame's capture; past that it is never used, however fresh;
 - an answer that names the next decision (`then_command`) holds that command from where its
   first one ends up to `then_valid_for_m` (or the car's reach beyond), so the car need not wait
-  for a fresh answer at each decision;
+  for a fresh answer at each decision; with an `agreement` share, that next decision is used
+  only where at least that share of the answers still holding a command at the car's position
+  name the same one (the most named, then), since a misread answer would otherwise decide a
+  group on its own;
 - a nil command refreshes advisor liveness and changes no command.
 
 The cache is single-threaded: the control loop offers payloads it drained from the link. It
@@ -88,7 +91,7 @@ class SentFrames:
             raise ValueError("max_send_hz must be > 0")
         self.window_ns = window_ns
         self._sent: collections.OrderedDict[tuple[int, int], _Sent] = collections.OrderedDict()
-        self._max_frames = math.ceil(window_ns / 1e9 * max_send_hz) + 1
+        self.max_frames = math.ceil(window_ns / 1e9 * max_send_hz) + 1
         self._first: tuple[int, int] | None = None
         self._newest_forgotten: tuple[int, int] | None = None
 
@@ -96,7 +99,7 @@ class SentFrames:
         self._sent[(seq, t_capture_ns)] = _Sent(odometer_m)
         if self._first is None:
             self._first = (seq, t_capture_ns)
-        while len(self._sent) > self._max_frames:
+        while len(self._sent) > self.max_frames:
             self._forget()
 
     def prune(self, now_ns: int) -> None:
@@ -157,19 +160,25 @@ class InstructionCache:
         reach_m: float = math.inf,
         max_send_hz: float = MAX_SEND_HZ,
         use_then: bool = True,
+        agreement: float = 0.0,
     ) -> None:
         if max_age_s <= 0:
             raise ValueError("max_age_s must be > 0")
         if not reach_m > 0:
             raise ValueError("reach_m must be > 0")
+        if not 0.0 <= agreement <= 1.0:
+            raise ValueError("agreement must be in [0, 1]")
         self.vehicle = vehicle
         self.clock = clock
         self.max_age_ns = round(max_age_s * 1e9)
         self.reach_m = reach_m  # for answers that do not say how far they hold
         self.max_send_hz = max_send_hz
         self.use_then = use_then  # False: an answer's next decision is not held
+        self.agreement = agreement  # 0: the newest answer's next decision alone
         # Remember sent frames for as long as an answer to them could still be used.
         self.sent = SentFrames(self.max_age_ns, max_send_hz)
+        # the answers accepted within max age, newest last: the votes on a next decision
+        self._answers: collections.deque[Held] = collections.deque(maxlen=self.sent.max_frames)
         self.rejected: collections.Counter[str] = collections.Counter(
             {r: 0 for r in REJECT_REASONS}
         )
@@ -185,6 +194,7 @@ class InstructionCache:
         """Forget the instruction in use and the frames in flight (a new episode); counters
         stay, and answers to the frames of earlier episodes are still known as late."""
         self._held = self._side = None
+        self._answers.clear()
         self.sent.forget_all()
 
     def note_sent(self, seq: int, t_capture_ns: int, odometer_m: float = 0.0) -> None:
@@ -240,6 +250,9 @@ class InstructionCache:
                     reach_m + self.reach_m if then_reach_m is None else then_reach_m,
                 )  # fmt: skip
             self._held = Held(instruction.command, seq, t_capture_ns, odometer_m, reach_m, then)
+            self._answers.append(self._held)
+            while now_ns - self._answers[0].t_capture_ns > self.max_age_ns:
+                self._answers.popleft()
             if instruction.command is not Command.MIDDLE:
                 self._side = self._held
         return True
@@ -247,8 +260,25 @@ class InstructionCache:
     def current(self, odometer_m: float = 0.0) -> Held | None:
         """The instruction in use at odometer reading `odometer_m` (its first command, or the
         next decision it named once the car drove past the first), or None when there is none,
-        it is older than max age, or the car drove past where it holds."""
-        return self._usable(self._held, odometer_m)
+        it is older than max age, or the car drove past where it holds; a next decision only
+        as the held answers agree on it (`agreement`)."""
+        held = self._usable(self._held, odometer_m)
+        if held is None or held is self._held or not self.agreement:
+            return held
+        return self._agreed(odometer_m)
+
+    def _agreed(self, odometer_m: float) -> Held | None:
+        """The newest part of the command most held answers name at `odometer_m`, if at least
+        the `agreement` share of those holding one there name it and no other as many."""
+        parts = [
+            part
+            for answer in reversed(self._answers)
+            if (part := self._usable(answer, odometer_m)) is not None
+        ]
+        (command, votes), *others = collections.Counter(p.command for p in parts).most_common()
+        if votes < self.agreement * len(parts) or (others and others[0][1] == votes):
+            return None
+        return next(part for part in parts if part.command is command)
 
     def side(self, odometer_m: float) -> Held | None:
         """The newest LEFT or RIGHT instruction, while still usable: the side a MIDDLE must not

@@ -272,6 +272,23 @@ def test_an_answer_naming_the_next_decision_drives_on_past_the_first(next_decisi
         assert decisions[-1].mode is Mode.FALLBACK and decisions[-1].waiting, "a fresh answer"
 
 
+def test_answers_that_disagree_on_the_next_decision_make_the_car_wait() -> None:
+    rig = Rig(
+        DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0, next_decision="use",
+        next_agreement=0.67,
+    )  # fmt: skip
+    for _ in range(4):
+        rig.tick()
+    for job, then_command in zip(rig.link.frames[:2], (Command.LEFT, Command.RIGHT), strict=True):
+        answer = instruction_for(job.seq, job.t_capture_ns, Command.RIGHT, valid_for_m=0.5)
+        rig.link.instructions.append(
+            encode(replace(answer, then_command=then_command, then_valid_for_m=5.0))
+        )
+    decisions = [rig.tick().decision for _ in range(30)]  # 0.8 m: past the first command
+    assert decisions[0].command is Command.RIGHT and decisions[0].mode is Mode.ADVISED
+    assert decisions[-1].mode is Mode.FALLBACK and decisions[-1].waiting, "one each: no side"
+
+
 def test_the_advisor_is_asked_seldom_where_no_decision_is_ahead() -> None:
     sent = {}
     for name, probs in (("decision", DECISION), ("none", NO_DECISION)):

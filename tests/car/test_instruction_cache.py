@@ -78,6 +78,45 @@ def test_an_answer_naming_the_next_decision_holds_it_from_where_the_first_ends()
     assert cache.current(odometer_m=11.5) is None
 
 
+def test_a_next_decision_is_used_only_as_far_as_the_held_answers_agree_on_it() -> None:
+    """Three answers name LEFT for the second group, then a misread one names RIGHT: with a
+    two-thirds agreement the car drives on the LEFT most of them name, until the misreadings
+    are as many; the newest alone (0) would follow the misread one."""
+    clock = ManualClock(10 * MS)
+    cache = InstructionCache(VEHICLE, clock, max_age_s=30.0, reach_m=2.0, agreement=0.67)
+    newest_alone = InstructionCache(VEHICLE, clock, max_age_s=30.0, reach_m=2.0)
+
+    def answer(seq: int, then_command: Command) -> None:
+        t_ns = seq * 100 * MS
+        first = instruction_for(seq, t_ns, Command.RIGHT, valid_for_m=3.0 - 0.1 * seq)
+        for judge in (cache, newest_alone):
+            judge.note_sent(seq, t_ns, odometer_m=0.1 * seq)
+            assert judge.offer(replace(first, then_command=then_command, then_valid_for_m=6.0))
+
+    def commands(at_m: float) -> tuple[Command | None, Command | None]:
+        held, alone = cache.current(at_m), newest_alone.current(at_m)
+        return (None if held is None else held.command), (None if alone is None else alone.command)
+
+    for seq in (1, 2, 3):
+        answer(seq, Command.LEFT)
+    clock.advance_ns(8000 * MS)
+    assert commands(2.0) == (Command.RIGHT, Command.RIGHT), "the first part: no vote"
+    assert commands(4.0) == (Command.LEFT, Command.LEFT)
+    answer(4, Command.RIGHT)
+    assert commands(4.0) == (Command.LEFT, Command.RIGHT), "3 of 4 still name LEFT"
+    answer(5, Command.RIGHT)
+    assert commands(4.0) == (None, Command.RIGHT), "3 of 5 is too few: the car waits"
+    for seq in (6, 7, 8):
+        answer(seq, Command.LEFT)
+    held = cache.current(4.0)
+    assert held is not None and (held.command, held.frame_seq) == (Command.LEFT, 8)
+    assert cache.current(7.0) is None, "past where every answer holds"
+    clock.advance_ns(30_000 * MS)
+    assert cache.current(4.0) is None, "old answers do not vote"
+    with pytest.raises(ValueError, match="agreement"):
+        InstructionCache(VEHICLE, clock, max_age_s=1.0, agreement=1.5)
+
+
 def test_answer_latency_is_estimated_from_the_answers() -> None:
     clock = ManualClock()
     cache = make_cache(clock)
