@@ -29,6 +29,11 @@ VAL_SEED0 = 100
 WAIT_CANDIDATES = ((0.25, 2.0), (0.25, 1.0), (0.5, 1.0))
 # What an advisor's MIDDLE does while a decision is ahead, tried with misreadings in runs.
 MIDDLE_AHEAD_CANDIDATES = ("keep-side", "follow")
+# Whether the car drives on the next decision an answer names, and how far the answers must
+# agree on it: (--next-decision, --next-agreement), tried on a two-group course, since a
+# one-group scene has no next decision to misread.
+NEXT_DECISION_VAL_SCENARIO = "zagzig"
+NEXT_DECISION_CANDIDATES = (("wait", 0.0), ("use", 0.0), ("use", 0.5), ("use", 0.67))
 TEST_LATENCIES_S = (0.0, 2.0, 4.0, 8.0)
 
 
@@ -115,7 +120,8 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
 
     `--split val`: each candidate wait scale and advice reach on S011 and S110 at 8 s latency
     (--latency, if given), and each `--middle-ahead` with a fifth of the answers wrong in runs
-    of 1 s at no latency, seeds from 100. `--split test`: the car's defaults on zigzag at 0,
+    of 1 s at no latency, and each next-decision candidate on zagzig at 8 s, with and without
+    those misreadings, seeds from 100. `--split test`: the car's defaults on zigzag at 0,
     2, 4 and 8 s, at a lognormal latency (p50 4 s, p90 8 s), and with a fifth of the answers
     wrong in runs of 1 s (at 0 and 8 s), seeds from --seed."""
     backend = args.backend
@@ -142,6 +148,18 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
             ), seeds=seeds)
             for middle in MIDDLE_AHEAD_CANDIDATES
             for scenario in VAL_SCENARIOS
+        ] + [
+            replace(_batch(
+                f"{NEXT_DECISION_VAL_SCENARIO} {backend} latency {latency_s:g}s{errors}"
+                f" next-decision {next_decision} agreement {agreement:g}",
+                replace(_base(args, NEXT_DECISION_VAL_SCENARIO), latency_s=latency_s,
+                        error_rate=error_rate, error_run_s=1.0 if error_rate else 0.0)
+                .drive(next_decision=next_decision, next_agreement=agreement,
+                       max_age_s=usable_max_age_s(latency_s)),
+                backend, args,
+            ), seeds=seeds)
+            for error_rate, errors in ((0.2, " errors 0.2 in 1s runs"), (0.0, ""))
+            for next_decision, agreement in NEXT_DECISION_CANDIDATES
         ]  # fmt: skip
     base = _base(args, "zigzag")
     variants = {

@@ -9,7 +9,13 @@ from pathlib import Path
 import pytest
 
 from phone_side.cli import build_parser
-from phone_side.lab.evaluation.suite import VAL_SCENARIOS, paper_suite, tuning_suite
+from phone_side.lab.evaluation.suite import (
+    NEXT_DECISION_CANDIDATES,
+    NEXT_DECISION_VAL_SCENARIO,
+    VAL_SCENARIOS,
+    paper_suite,
+    tuning_suite,
+)
 
 
 def _args(*argv: str) -> argparse.Namespace:
@@ -35,7 +41,7 @@ def test_the_tuning_suite_chooses_on_val_and_reports_on_test_apart() -> None:
     oracle = ("--suite", "tuning", "--backend", "oracle", "--trials", "5")
     val = tuning_suite(_args(*oracle, "--split", "val"))
     test = tuning_suite(_args(*oracle))
-    assert {b.settings.scenario for b in val} == set(VAL_SCENARIOS)
+    assert {b.settings.scenario for b in val} == {*VAL_SCENARIOS, NEXT_DECISION_VAL_SCENARIO}
     assert {b.settings.scenario for b in test} == {"zigzag"}
     assert not {s for b in val for s in b.seeds} & {s for b in test for s in b.seeds}
     waits = [b for b in val if "wait" in b.name]
@@ -44,6 +50,10 @@ def test_the_tuning_suite_chooses_on_val_and_reports_on_test_apart() -> None:
     middles = [b.settings for b in val if "middle-ahead" in b.name]
     assert {s.driving.middle_ahead for s in middles} == {"keep-side", "follow"}
     assert all((s.latency_s, s.error_rate, s.error_run_s) == (0, 0.2, 1.0) for s in middles)
+    nexts = [b.settings for b in val if "next-decision" in b.name]
+    candidates = {(s.driving.next_decision, s.driving.next_agreement) for s in nexts}
+    assert candidates == set(NEXT_DECISION_CANDIDATES)
+    assert {(s.latency_s, s.error_rate) for s in nexts} == {(8.0, 0.2), (8.0, 0.0)}
     by_name = {b.name.removeprefix("zigzag oracle "): b.settings for b in test}
     assert [by_name[f"latency {s}s"].latency_s for s in (0, 2, 4, 8)] == [0, 2, 4, 8]
     assert by_name["latency 4s p90 8s"].latency_p90_s == 8.0
