@@ -53,9 +53,14 @@ class DriveSettings:
         "drives on the newest LEFT / RIGHT still held (a misread obstacle), follow obeys it",
     )  # fmt: skip
     next_decision: NextDecision = setting(
-        "wait", "an answer's next decision (then_command): use drives on it once past the first "
-        "(faster with a slow advisor, but one misread answer then decides two groups); wait "
-        "asks a fresh answer for each",
+        "use", "an answer's next decision (then_command): use drives on it once past the first, "
+        "as far as the answers agree on it (--next-agreement), instead of waiting a latency at "
+        "each decision; wait asks a fresh answer for each",
+    )  # fmt: skip
+    next_agreement: float = setting(
+        0.5, "with --next-decision use: the share of the answers holding a command where the car "
+        "is that must name the next decision's (the most named) before the car drives on it, "
+        "else it waits as for no advice; 0: the newest answer alone", metavar="F",
     )  # fmt: skip
     wait_throttle_scale: float = setting(
         0.25, "throttle factor while a decision is ahead and no usable instruction is held",
@@ -104,6 +109,8 @@ class DriveSettings:
             raise ValueError("--advice-reach and --full-throttle-speed must be > 0")
         if not 0.0 < self.decision_threshold <= 1.0:
             raise ValueError("--decision-threshold must be in (0, 1]")
+        if not 0.0 <= self.next_agreement <= 1.0:
+            raise ValueError("--next-agreement must be in [0, 1]")
         if not 0.0 <= self.wait_throttle_scale <= 1.0:
             raise ValueError("--wait-throttle-scale must be in [0, 1]")
         if self.inflight < 1:
