@@ -82,6 +82,7 @@ def test_a_drive_on_an_onnx_policy_loads_no_torch(tmp_path: Path) -> None:
     argv = ["drive", "--platform", "dry-run", "--camera", str(video), "--policy", str(policy),
             "--advisor", "none"]  # fmt: skip
     modules, output = _modules_after(code, *argv)
-    assert "exit 0" in output and "mode stopped -> fallback" in output, output
+    # it drove: from the stop of a camera not yet delivering, or at once when it already was
+    assert "exit 0" in output and "-> fallback" in output, output
     assert "onnxruntime" in modules
     assert "torch" not in modules and not {m for m in modules if m.split(".")[0] in THEIRS}
