@@ -128,8 +128,12 @@ class LatencyGate:
             return known
         return time.monotonic_ns() - self._sent_wall_ns[key]
 
-    def clear(self) -> None:
-        """Forget every awaited frame (a new episode); their answers will be ignored."""
+    def clear(self, seed: int | None = None) -> None:
+        """Forget every awaited frame (a new episode); their answers will be ignored. With
+        `seed`, the episode's draws (latencies, misreadings) start from it, so an episode
+        replays by its seed whatever episodes ran before it on this gate."""
+        if seed is not None:
+            self._rng = random.Random(seed)
         with self._changed:
             self._awaited.clear()
             self._latency_ns.clear()

@@ -90,7 +90,7 @@ class Driver:
         self.platform.reset(seed)
         self.loop.reset()
         if self.gate is not None:
-            self.gate.clear()
+            self.gate.clear(seed)
         ticks = advised = 0
         frames_before = self.loop.frames_offered
         ages: list[float] = []

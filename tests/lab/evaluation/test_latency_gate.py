@@ -142,6 +142,20 @@ def test_a_new_episode_starts_the_run_chain_afresh() -> None:
     assert seen == {Command.LEFT, Command.MIDDLE, Command.RIGHT}
 
 
+def test_an_episode_replays_by_its_seed_whatever_ran_before() -> None:
+    def episode(gate: LatencyGate, seed: int) -> list[Command | None]:
+        gate.clear(seed)
+        for seq in range(1, 30):
+            gate.sent(seq, seq * 10**8)
+            gate.arrived(_answer(seq, seq * 10**8, Command.MIDDLE))
+        return [answer.command for answer in gate.release(10**12)]
+
+    fresh, used = (LatencyGate(0.0, error_rate=0.3, error_run_s=0.5) for _ in range(2))
+    episode(used, 1)
+    assert episode(fresh, 7) == episode(used, 7)
+    assert set(episode(fresh, 7)) > {Command.MIDDLE}, "it misreads some"
+
+
 def test_a_lognormal_latency_has_the_median_and_p90_asked_for() -> None:
     gate = LatencyGate(4.0, latency_p90_s=8.0, seed=2)
     for seq in range(4000):
