@@ -187,7 +187,10 @@ def test_an_advisor_that_dies_stops_the_judging_at_once() -> None:
 
 
 def test_a_recording_cut_short_is_read_up_to_the_cut(tmp_path: Path) -> None:
-    path = record_off_sim(tmp_path / "cut.mcap", "teleop", ticks=60, chunk_bytes=4096)
+    # a queue longer than the drive: a writer starved by a loaded machine drops no tick
+    path = record_off_sim(
+        tmp_path / "cut.mcap", "teleop", ticks=60, chunk_bytes=4096, queue_ticks=120
+    )
     whole = read_recording(path)
     data = path.read_bytes()
     path.write_bytes(data[: len(data) * 2 // 3])  # a crash: no summary, no footer
