@@ -177,7 +177,8 @@ class InstructionCache:
         self.agreement = agreement  # 0: the newest answer's next decision alone
         # Remember sent frames for as long as an answer to them could still be used.
         self.sent = SentFrames(self.max_age_ns, max_send_hz)
-        # the answers accepted within max age, newest last: the votes on a next decision
+        # the answers with a command accepted within max age, newest last (the one in use):
+        # the votes on a next decision
         self._answers: collections.deque[Held] = collections.deque(maxlen=self.sent.max_frames)
         self.rejected: collections.Counter[str] = collections.Counter(
             {r: 0 for r in REJECT_REASONS}
@@ -186,14 +187,13 @@ class InstructionCache:
         self.last_answer_ns: int | None = None  # car clock when the advisor last answered
         # how long answers take (capture to arrival, smoothed), to spread frames in flight
         self.answer_latency_ns: float | None = None
-        self._held: Held | None = None
         self._side: Held | None = None  # the newest LEFT / RIGHT held, for `side()`
         self._logged_causes: set[str] = set()
 
     def clear(self) -> None:
         """Forget the instruction in use and the frames in flight (a new episode); counters
         stay, and answers to the frames of earlier episodes are still known as late."""
-        self._held = self._side = None
+        self._side = None
         self._answers.clear()
         self.sent.forget_all()
 
@@ -249,21 +249,27 @@ class InstructionCache:
                     instruction.then_command, seq, t_capture_ns, odometer_m,
                     reach_m + self.reach_m if then_reach_m is None else then_reach_m,
                 )  # fmt: skip
-            self._held = Held(instruction.command, seq, t_capture_ns, odometer_m, reach_m, then)
-            self._answers.append(self._held)
+            held = Held(instruction.command, seq, t_capture_ns, odometer_m, reach_m, then)
+            self._answers.append(held)
             while now_ns - self._answers[0].t_capture_ns > self.max_age_ns:
                 self._answers.popleft()
             if instruction.command is not Command.MIDDLE:
-                self._side = self._held
+                self._side = held
         return True
+
+    @property
+    def _held(self) -> Held | None:
+        """The instruction in use: the newest answer with a command."""
+        return self._answers[-1] if self._answers else None
 
     def current(self, odometer_m: float = 0.0) -> Held | None:
         """The instruction in use at odometer reading `odometer_m` (its first command, or the
         next decision it named once the car drove past the first), or None when there is none,
         it is older than max age, or the car drove past where it holds; a next decision only
         as the held answers agree on it (`agreement`)."""
-        held = self._usable(self._held, odometer_m)
-        if held is None or held is self._held or not self.agreement:
+        newest = self._held
+        held = self._usable(newest, odometer_m)
+        if held is None or held is newest or not self.agreement:
             return held
         return self._agreed(odometer_m)
 
