@@ -357,11 +357,16 @@ class ControlLoop:
     def _advise_due(self, now_ns: int, frame: CameraFrame, ahead: bool) -> bool:
         """A frame may go now: where no decision is ahead the advisor is asked seldom, since
         nothing there needs it; where one is, the frames in flight are spread over the time an
-        answer takes, so answers keep coming instead of in bursts (both periods half a tick
-        early, so a period that is a whole number of ticks is kept)."""
+        answer takes, so answers keep coming instead of in bursts. Until an answer says how long
+        that is, they are spread over max age, the longest it may be: sent at the full rate, the
+        first frames would all come from the first seconds, and one misread run of them would
+        be all the car hears about its first decision (both periods half a tick early, so a
+        period that is a whole number of ticks is kept)."""
         period_ns = self._idle_advise_ns
         if ahead:
-            latency_ns = self.cache.answer_latency_ns or 0.0
+            latency_ns = self.cache.answer_latency_ns
+            if latency_ns is None:
+                latency_ns = self.cache.max_age_ns
             period_ns = max(self._advise_ns, round(latency_ns / self.settings.inflight))
         return (
             self._advise_ns > 0

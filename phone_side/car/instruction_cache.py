@@ -191,9 +191,11 @@ class InstructionCache:
         self._logged_causes: set[str] = set()
 
     def clear(self) -> None:
-        """Forget the instruction in use and the frames in flight (a new episode); counters
-        stay, and answers to the frames of earlier episodes are still known as late."""
+        """Forget the instruction in use, the frames in flight and how long answers took (a
+        new episode starts as the first did, so it replays alone); counters stay, and answers
+        to the frames of earlier episodes are still known as late."""
         self._side = None
+        self.answer_latency_ns = None
         self._answers.clear()
         self.sent.forget_all()
 

@@ -277,7 +277,9 @@ def test_answers_that_disagree_on_the_next_decision_make_the_car_wait() -> None:
         DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0, next_decision="use",
         next_agreement=0.67,
     )  # fmt: skip
-    for _ in range(4):
+    for _ in range(90):  # the second frame goes 1.5 s after the first (30 s / 20 in flight)
+        if len(rig.link.frames) == 2:
+            break
         rig.tick()
     for job, then_command in zip(rig.link.frames[:2], (Command.LEFT, Command.RIGHT), strict=True):
         answer = instruction_for(job.seq, job.t_capture_ns, Command.RIGHT, valid_for_m=0.5)
@@ -292,7 +294,7 @@ def test_answers_that_disagree_on_the_next_decision_make_the_car_wait() -> None:
 def test_the_advisor_is_asked_seldom_where_no_decision_is_ahead() -> None:
     sent = {}
     for name, probs in (("decision", DECISION), ("none", NO_DECISION)):
-        rig = Rig(probs, advise_hz=10.0, idle_advise_hz=1.0, inflight=50)
+        rig = Rig(probs, advise_hz=10.0, idle_advise_hz=1.0, inflight=50, max_age_s=2.0)
         for _ in range(60):  # two seconds
             rig.tick()
         sent[name] = len(rig.link.frames)
@@ -312,6 +314,20 @@ def test_frames_in_flight_are_spread_over_the_answer_time() -> None:
     assert 3 <= len(sent) <= 5
     gaps_s = [(b.t_capture_ns - a.t_capture_ns) / 1e9 for a, b in itertools.pairwise(sent)]
     assert min(gaps_s) >= 0.5 - TICK_S, f"frames went in a burst: {gaps_s}"
+
+
+def test_before_any_answer_frames_in_flight_are_spread_over_max_age() -> None:
+    rig = Rig(DECISION, advise_hz=10.0, inflight=4, max_age_s=8.0)
+    for _ in range(150):  # five seconds, nobody answers yet: one frame per 8 s / 4
+        rig.tick()
+    gaps_s = [(b.t_capture_ns - a.t_capture_ns) / 1e9
+              for a, b in itertools.pairwise(rig.link.frames)]  # fmt: skip
+    assert len(rig.link.frames) == 3 and min(gaps_s) >= 2.0 - TICK_S, gaps_s
+    rig.link.answer(rig.link.frames[-1], None)
+    rig.tick()
+    assert rig.loop.cache.answer_latency_ns is not None
+    rig.loop.reset()  # a new episode does not know how long answers take: it replays alone
+    assert rig.loop.cache.answer_latency_ns is None
 
 
 @pytest.mark.parametrize("middle_ahead", ["keep-side", "follow"])
