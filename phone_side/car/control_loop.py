@@ -330,11 +330,15 @@ class ControlLoop:
         """The most throttle while waiting for advice: slow enough that a frame taken now is
         still within the reach when its answer comes (slower the slower the advisor, down to
         a stop)."""
-        latency_ns = self.cache.answer_latency_ns
-        if not latency_ns:
-            return 1.0
-        speed_mps = self.settings.advice_reach_m / (latency_ns / 1e9)
+        speed_mps = self.settings.advice_reach_m / max(1e-9, self._answer_time_ns() / 1e9)
         return min(1.0, speed_mps / self.settings.full_throttle_speed_mps)
+
+    def _answer_time_ns(self) -> float:
+        """How long an answer takes, as measured; until an answer says, the longest it may
+        take (max age): the car does not drive or send as if its advisor were quick before it
+        knows."""
+        latency_ns = self.cache.answer_latency_ns
+        return self.cache.max_age_ns if latency_ns is None else latency_ns
 
     # -- write --------------------------------------------------------------------------------
     def publish(self, inputs: Inputs, decision: Decision) -> Telemetry | None:
@@ -364,10 +368,7 @@ class ControlLoop:
         period that is a whole number of ticks is kept)."""
         period_ns = self._idle_advise_ns
         if ahead:
-            latency_ns = self.cache.answer_latency_ns
-            if latency_ns is None:
-                latency_ns = self.cache.max_age_ns
-            period_ns = max(self._advise_ns, round(latency_ns / self.settings.inflight))
+            period_ns = max(self._advise_ns, round(self._answer_time_ns() / self.settings.inflight))
         return (
             self._advise_ns > 0
             and (

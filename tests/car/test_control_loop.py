@@ -211,7 +211,8 @@ NO_DECISION = (0.05, 0.9, 0.05)
 
 
 def test_a_decision_ahead_without_usable_advice_slows_the_car() -> None:
-    rig = Rig(DECISION, wait_throttle_scale=0.25, fallback_throttle_scale=1.0)
+    # max age 2 s: before an answer the creep is 2 m per 2 s at most, not the limit here
+    rig = Rig(DECISION, wait_throttle_scale=0.25, fallback_throttle_scale=1.0, max_age_s=2.0)
     rig.policy.steering[Command.MIDDLE] = 0.1
     report = rig.tick()
     assert report.decision.decision_ahead and report.decision.mode is Mode.FALLBACK
@@ -233,8 +234,10 @@ def test_a_decision_ahead_without_usable_advice_slows_the_car() -> None:
 
 
 def test_waiting_on_a_slow_advisor_drives_no_farther_than_the_reach_per_answer() -> None:
-    rig = Rig(DECISION, wait_throttle_scale=1.0, advice_reach_m=2.0, full_throttle_speed_mps=1.0)
-    rig.tick()
+    rig = Rig(DECISION, wait_throttle_scale=1.0, advice_reach_m=2.0, full_throttle_speed_mps=1.0,
+              max_age_s=12.0)  # fmt: skip
+    before = rig.tick()  # no answer yet: it may take up to max age, 2 m per 12 s
+    assert before.decision.throttle == pytest.approx(2.0 / 12.0, rel=0.01)
     rig.clock.advance_s(8.0)  # the first answer takes 8 s
     rig.link.answer(rig.link.frames[0], Command.RIGHT, valid_for_m=0.0)
     rig.tick()
