@@ -361,11 +361,9 @@ class ControlLoop:
     def _advise_due(self, now_ns: int, frame: CameraFrame, ahead: bool) -> bool:
         """A frame may go now: where no decision is ahead the advisor is asked seldom, since
         nothing there needs it; where one is, the frames in flight are spread over the time an
-        answer takes, so answers keep coming instead of in bursts. Until an answer says how long
-        that is, they are spread over max age, the longest it may be: sent at the full rate, the
-        first frames would all come from the first seconds, and one misread run of them would
-        be all the car hears about its first decision (both periods half a tick early, so a
-        period that is a whole number of ticks is kept)."""
+        answer takes, so answers keep coming instead of in bursts; until an answer says how long
+        that is, over max age, the longest it may be, rather than as for a quick advisor (both
+        periods half a tick early, so a period that is a whole number of ticks is kept)."""
         period_ns = self._idle_advise_ns
         if ahead:
             period_ns = max(self._advise_ns, round(self._answer_time_ns() / self.settings.inflight))

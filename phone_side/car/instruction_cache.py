@@ -269,19 +269,20 @@ class InstructionCache:
         next decision it named once the car drove past the first), or None when there is none,
         it is older than max age, or the car drove past where it holds; a next decision only
         as the held answers agree on it (`agreement`)."""
+        now_ns = self.clock.now_ns()  # once: the vote judges every held answer's age by it
         newest = self._held
-        held = self._usable(newest, odometer_m)
+        held = self._usable(newest, odometer_m, now_ns)
         if held is None or held is newest or not self.agreement:
             return held
-        return self._agreed(odometer_m)
+        return self._agreed(odometer_m, now_ns)
 
-    def _agreed(self, odometer_m: float) -> Held | None:
+    def _agreed(self, odometer_m: float, now_ns: int) -> Held | None:
         """The newest part of the command most held answers name at `odometer_m`, if at least
         the `agreement` share of those holding one there name it and no other as many."""
         parts = [
             part
             for answer in reversed(self._answers)
-            if (part := self._usable(answer, odometer_m)) is not None
+            if (part := self._usable(answer, odometer_m, now_ns)) is not None
         ]
         (command, votes), *others = collections.Counter(p.command for p in parts).most_common()
         if votes < self.agreement * len(parts) or (others and others[0][1] == votes):
@@ -291,11 +292,11 @@ class InstructionCache:
     def side(self, odometer_m: float) -> Held | None:
         """The newest LEFT or RIGHT instruction, while still usable: the side a MIDDLE must not
         undo while the car still sees the obstacle (ControlLoop.step)."""
-        side = self._usable(self._side, odometer_m)
+        side = self._usable(self._side, odometer_m, self.clock.now_ns())
         return None if side is None or side.command is Command.MIDDLE else side
 
-    def _usable(self, held: Held | None, odometer_m: float) -> Held | None:
-        if held is None or held.age_ns(self.clock.now_ns()) > self.max_age_ns:
+    def _usable(self, held: Held | None, odometer_m: float, now_ns: int) -> Held | None:
+        if held is None or held.age_ns(now_ns) > self.max_age_ns:
             return None
         if held.left_m(odometer_m) >= 0:
             return held
