@@ -25,14 +25,18 @@ def synthetic_frame(label: Command, step: int, steps: int) -> np.ndarray:
     return image
 
 
-def write_synthetic_dataset(root: Path, routes: int = 6, frames: int = 5) -> Path:
-    """`routes` complete routes cycling LEFT, MIDDLE, RIGHT, each `frames` long."""
+def write_synthetic_dataset(
+    root: Path, routes: int = 6, frames: int = 5, geometry: bool = False
+) -> Path:
+    """`routes` complete routes cycling LEFT, MIDDLE, RIGHT, each `frames` long; with geometry,
+    every frame records a made-up place in the scene (as the simulator's routes do)."""
     for i in range(routes):
         label = Command.from_row(i % 3)
         with RouteWriter(root, f"r{i:03d}", label=label, source="test", camera_profile="sim") as w:
             for t in range(frames):
                 steering = (label.row - 1) * 0.5 * (1 - t / frames)
-                w.add(synthetic_frame(label, t, frames), 1 + t * 33_000_000, steering, 0.6)
+                place = (0.1 * (label.row - 1), -steering / 4, 4.0 - t, 0.0) if geometry else None
+                w.add(synthetic_frame(label, t, frames), 1 + t * 33_000_000, steering, 0.6, place)
     return root
 
 

@@ -6,6 +6,7 @@ importer) and one reader for training. Layout (documented in docs/dataset.md):
     DIR/<route_id>/route.json    label, source, camera_profile, extra, complete, frames
     DIR/<route_id>/frames.csv    frame,t_ns,steering,throttle (one row per image, appended live)
     DIR/<route_id>/images/000000.jpg
+    DIR/<route_id>/geometry.csv  optional: frame + GEOMETRY_FIELDS (the simulator's ground truth)
 
 A route is complete only when its writer closed normally; readers skip incomplete routes and
 count them. Anything corrupt or missing raises DatasetError naming the file.
@@ -32,6 +33,12 @@ from shared import CodriverError, Command
 FORMAT_NAME = "codriver-route"
 FORMAT_VERSION = 1
 CSV_HEADER = ("frame", "t_ns", "steering", "throttle")
+# Where the car stood in the scene when the frame was taken (a simulator knows; a car does not):
+# offset from the hall's centre line and heading against its axis (positive: left), distance
+# to the next obstacle group not yet passed (capped) and that group's centre across the hall
+# from the car. Training uses them as auxiliary targets (docs/policy.md).
+GEOMETRY_FIELDS = ("offset_m", "yaw_rad", "group_dx_m", "group_dy_m")
+GEOMETRY_HEADER = ("frame", *GEOMETRY_FIELDS)
 ROUTE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _FLUSH_EVERY_S = 1.0
 
@@ -92,6 +99,7 @@ class RouteWriter:
         self._frames = 0
         self._last_t_ns: int | None = None
         self._csv_file: Any = None
+        self._geometry_file: Any = None  # opened by the first add() that gives geometry
         self._last_flush_s = 0.0
 
     def __enter__(self) -> RouteWriter:
@@ -122,10 +130,24 @@ class RouteWriter:
     def frames(self) -> int:
         return self._frames
 
-    def add(self, image_rgb: np.ndarray, t_ns: int, steering: float, throttle: float) -> None:
-        """Append one frame. image_rgb: (H, W, 3) uint8 RGB; t_ns strictly increasing."""
+    def add(
+        self,
+        image_rgb: np.ndarray,
+        t_ns: int,
+        steering: float,
+        throttle: float,
+        geometry: tuple[float, ...] | None = None,
+    ) -> None:
+        """Append one frame. image_rgb: (H, W, 3) uint8 RGB; t_ns strictly increasing.
+        geometry: GEOMETRY_FIELDS for this frame, given for every frame of a route or none."""
         if self._csv_file is None:
             raise RuntimeError("RouteWriter.add() before open() or after close()")
+        if (geometry is not None) != (self._geometry_file is not None) and self._frames:
+            raise ValueError("geometry must be given for every frame of a route or for none")
+        if geometry is not None and (
+            len(geometry) != len(GEOMETRY_FIELDS) or not all(map(math.isfinite, geometry))
+        ):
+            raise ValueError(f"geometry must be {len(GEOMETRY_FIELDS)} finite numbers: {geometry}")
         if image_rgb.dtype != np.uint8 or image_rgb.ndim != 3 or image_rgb.shape[2] != 3:
             raise ValueError(
                 f"image must be (H, W, 3) uint8, got {image_rgb.shape} {image_rgb.dtype}"
@@ -141,12 +163,23 @@ class RouteWriter:
         if not cv2.imwrite(str(path), bgr, self._jpeg_params):
             raise DatasetError(f"could not write image {path}")
         self._csv.writerow((self._frames, int(t_ns), f"{steering:.6f}", f"{throttle:.6f}"))
+        if geometry is not None:
+            if self._geometry_file is None:
+                self._geometry_file = open(self.dir / "geometry.csv", "w", newline="")  # noqa: SIM115
+                self._geometry_csv = csv.writer(self._geometry_file)
+                self._geometry_csv.writerow(GEOMETRY_HEADER)
+            self._geometry_csv.writerow((self._frames, *(f"{v:.4f}" for v in geometry)))
         self._frames += 1
         self._last_t_ns = int(t_ns)
         now_s = time.monotonic()
         if now_s - self._last_flush_s >= _FLUSH_EVERY_S:
-            self._csv_file.flush()
+            self._flush()
             self._last_flush_s = now_s
+
+    def _flush(self) -> None:
+        self._csv_file.flush()
+        if self._geometry_file is not None:
+            self._geometry_file.flush()
 
     def close(self, complete: bool = True) -> None:
         """Flush and close; `complete=False` (an exception) leaves the route marked incomplete."""
@@ -154,6 +187,9 @@ class RouteWriter:
             return
         self._csv_file.close()
         self._csv_file = None
+        if self._geometry_file is not None:
+            self._geometry_file.close()
+            self._geometry_file = None
         self.meta["frames"] = self._frames
         self.meta["complete"] = bool(complete)
         _write_json_atomic(self.dir / "route.json", self.meta)
@@ -178,6 +214,7 @@ class Route:
     extra: dict[str, Any]
     frames: list[RouteFrame]
     dir: Path
+    geometry: np.ndarray | None = None  # (frames, len(GEOMETRY_FIELDS)) float32, if recorded
 
 
 @dataclass
@@ -250,6 +287,30 @@ def _read_frames(route_dir: Path, expected: int) -> list[RouteFrame]:
     return frames
 
 
+def _read_geometry(route_dir: Path, expected: int) -> np.ndarray | None:
+    """geometry.csv as (frames, 4) float32, or None when the route has none."""
+    path = route_dir / "geometry.csv"
+    if not path.is_file():
+        return None
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(rows[0]) != GEOMETRY_HEADER:
+        raise DatasetError(f"{path}: header must be {','.join(GEOMETRY_HEADER)}")
+    values = np.empty((len(rows) - 1, len(GEOMETRY_FIELDS)), np.float32)
+    for i, row in enumerate(rows[1:]):
+        try:
+            if int(row[0]) != i or len(row) != len(GEOMETRY_HEADER):
+                raise ValueError
+            values[i] = [float(v) for v in row[1:]]
+        except (ValueError, IndexError):
+            raise DatasetError(f"{path} line {i + 2}: bad row {row!r}") from None
+    if len(values) != expected:
+        raise DatasetError(f"{path} has {len(values)} rows, route.json says {expected} frames")
+    if not np.isfinite(values).all():
+        raise DatasetError(f"{path}: values must be finite")
+    return values
+
+
 def load_route(route_dir: str | Path) -> Route | None:
     """Read one route folder; None if it is incomplete (its writer did not close normally)."""
     route_dir = Path(route_dir)
@@ -268,6 +329,7 @@ def load_route(route_dir: str | Path) -> Route | None:
             extra=dict(meta.get("extra") or {}),
             frames=frames,
             dir=route_dir,
+            geometry=_read_geometry(route_dir, len(frames)),
         )
     except (KeyError, ValueError, TypeError) as e:
         raise DatasetError(f"{meta_path}: bad field {e}") from None

@@ -7,7 +7,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from phone_side.car.dataset import DatasetError, RouteWriter, load_dataset, read_image_rgb
+from phone_side.car.dataset import (
+    GEOMETRY_FIELDS,
+    DatasetError,
+    RouteWriter,
+    load_dataset,
+    read_image_rgb,
+)
 from shared import Command
 from tests.policy_fixtures import write_synthetic_dataset
 
@@ -132,6 +138,45 @@ def test_corrupt_jpeg_names_the_file(tmp_path: Path) -> None:
     image.write_bytes(b"not a jpeg")
     with pytest.raises(DatasetError, match=str(image)):
         read_image_rgb(load_dataset(tmp_path).routes[0].frames[1].image_path)
+
+
+def test_geometry_round_trip_and_absence(tmp_path: Path) -> None:
+    write_synthetic_dataset(tmp_path / "sim", routes=2, frames=3, geometry=True)
+    write_synthetic_dataset(tmp_path / "car", routes=1, frames=3)
+    route = load_dataset(tmp_path / "sim").routes[1]
+    assert route.geometry is not None and route.geometry.shape == (3, len(GEOMETRY_FIELDS))
+    assert route.geometry[:, 2].tolist() == [4.0, 3.0, 2.0]  # distance ahead, as written
+    assert load_dataset(tmp_path / "car").routes[0].geometry is None
+
+
+def test_geometry_for_every_frame_or_none(tmp_path: Path) -> None:
+    image = np.zeros((16, 32, 3), np.uint8)
+    with RouteWriter(tmp_path, "r0", label=Command.LEFT, source="t", camera_profile="sim") as w:
+        w.add(image, 1, 0.0, 0.5, (0.0, 0.0, 4.0, 0.0))
+        with pytest.raises(ValueError, match="every frame"):
+            w.add(image, 2, 0.0, 0.5)
+        with pytest.raises(ValueError, match="finite"):
+            w.add(image, 3, 0.0, 0.5, (0.0, float("nan"), 4.0, 0.0))
+    with RouteWriter(tmp_path, "r1", label=Command.LEFT, source="t", camera_profile="sim") as w:
+        w.add(image, 1, 0.0, 0.5)
+        with pytest.raises(ValueError, match="every frame"):
+            w.add(image, 2, 0.0, 0.5, (0.0, 0.0, 4.0, 0.0))
+
+
+@pytest.mark.parametrize("damage", ["bad row", "short", "header"])
+def test_corrupt_geometry_names_the_file(tmp_path: Path, damage: str) -> None:
+    write_synthetic_dataset(tmp_path, routes=1, frames=3, geometry=True)
+    path = tmp_path / "r000" / "geometry.csv"
+    lines = path.read_text().splitlines()
+    if damage == "bad row":
+        lines[2] = "1,0.1,oops,3,0"
+    elif damage == "short":
+        lines = lines[:-1]
+    else:
+        lines[0] = "frame,x,y"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=str(path)):
+        load_dataset(tmp_path)
 
 
 def test_missing_root(tmp_path: Path) -> None:

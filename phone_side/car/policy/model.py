@@ -29,7 +29,11 @@ class PolicyNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (B, 3, H, W) float in [0, 1] -> V (B, 3, 2) bounded, class logits (B, 3)."""
-        feat = self.backbone(x)  # (B, D)
+        return self.heads(self.backbone(x))
+
+    def heads(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The class-token feature (B, D) -> V and class logits (training reads the feature for
+        its auxiliary head)."""
         raw = self.action_head(feat).view(-1, NUM_CLASSES, NUM_ACTIONS)  # (B, 3, 2)
         V = torch.stack([torch.tanh(raw[..., 0]), torch.sigmoid(raw[..., 1])], dim=-1)
         return V, self.class_head(feat)

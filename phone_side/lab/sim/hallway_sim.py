@@ -179,6 +179,10 @@ class HallwaySim:
         """Ground-truth instruction at the current pose (see phone_side.lab.sim.oracle)."""
         return oracle.command_at(self.groups, self.pose[0], self.car)
 
+    def geometry(self) -> tuple[float, float, float, float]:
+        """The car's place in the scene now (`phone_side.car.dataset.GEOMETRY_FIELDS`)."""
+        return oracle.geometry_at(self.groups, self.scenario.hallway, self.pose)
+
     def frame_meta(self) -> dict[str, Any]:
         """Ground truth for a wire Frame's `meta` (msgpack-able: str, float, int only)."""
         x_m, y_m, yaw = (float(v) for v in self.pose)  # plain floats: numpy's are not msgpack

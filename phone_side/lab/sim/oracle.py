@@ -185,3 +185,24 @@ def then_at(
         return None
     command = Command.MIDDLE if group is None else group.side
     return command, span + span_at(groups, x_next, end_x_m, car)
+
+
+def geometry_at(
+    groups: tuple[Group, ...], hallway: Hallway, pose: tuple[float, float, float]
+) -> tuple[float, float, float, float]:
+    """Where a car at `pose` stands, as `phone_side.car.dataset.GEOMETRY_FIELDS`: its offset
+    from the centre line and heading (positive: left), the distance from its centre to the near
+    edge of the next blocking group it has not passed (0 beside it, LOOKAHEAD_M at most or when
+    there is none) and that group's centre across the hall from the car (0 when out of range)."""
+    x_m, y_m, yaw = pose
+    dx_m, dy_m = LOOKAHEAD_M, 0.0
+    for g in groups:
+        if g.blocking and g.x_max_m > x_m:
+            dx_m = min(LOOKAHEAD_M, max(0.0, g.x_min_m - x_m))
+            if dx_m < LOOKAHEAD_M:
+                y_lo = min(m.y_min_m for m in g.members)
+                y_hi = max(m.y_max_m for m in g.members)
+                dy_m = (y_lo + y_hi) / 2 - y_m
+            break
+    heading = math.atan2(math.sin(yaw), math.cos(yaw))
+    return y_m - hallway.center_y_at(x_m), heading, dx_m, dy_m

@@ -104,15 +104,25 @@ def jitter_colours(
     return jittered
 
 
+# Which of dataset.GEOMETRY_FIELDS change sign in a mirrored scene (all but the distance ahead).
+GEOMETRY_MIRROR = np.array([-1.0, -1.0, 1.0, -1.0], np.float32)
+
+
 def augment_batch(
     images_rgb: np.ndarray,
     labels: list[Command],
     steering: np.ndarray,
     cfg: AugmentConfig,
     rng: np.random.Generator,
-) -> tuple[np.ndarray, list[Command], np.ndarray]:
-    """Random label-safe augmentations of a batch of training samples, one draw per sample."""
+    geometry: np.ndarray | None = None,
+) -> tuple[np.ndarray, list[Command], np.ndarray, np.ndarray | None]:
+    """Random label-safe augmentations of a batch of training samples, one draw per sample;
+    geometry (B, 4), if given, is mirrored with the frames that are flipped."""
     images_rgb, labels, steering = images_rgb.copy(), list(labels), steering.copy()
-    for i in np.flatnonzero(rng.random(len(labels)) < cfg.flip_prob):
+    flipped = np.flatnonzero(rng.random(len(labels)) < cfg.flip_prob)
+    for i in flipped:
         images_rgb[i], labels[i], steering[i] = flip_sample(images_rgb[i], labels[i], steering[i])
-    return jitter_colours(images_rgb, cfg, rng), labels, steering
+    if geometry is not None:
+        geometry = geometry.copy()
+        geometry[flipped] *= GEOMETRY_MIRROR
+    return jitter_colours(images_rgb, cfg, rng), labels, steering, geometry

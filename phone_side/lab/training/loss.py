@@ -27,3 +27,18 @@ def policy_loss(
     loss = (steer_sq + throttle_sq + k * nll).mean()
     parts = {"steer_mse": steer_sq.mean(), "throttle_mse": throttle_sq.mean(), "nll": nll.mean()}
     return loss, parts
+
+
+# Typical spread of each of dataset.GEOMETRY_FIELDS on the generated train routes (offset m,
+# heading rad, distance ahead m, group across m): each field weighs about as much as the others.
+GEOMETRY_SCALE = (0.4, 0.26, 1.5, 0.32)
+
+
+def geometry_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of the auxiliary geometry head in GEOMETRY_SCALE units, over the rows
+    whose target is known (routes from a real car have none: NaN rows), 0 when none is."""
+    known = torch.isfinite(target).all(dim=1)
+    if not bool(known.any()):
+        return predicted.sum() * 0.0
+    scale = torch.tensor(GEOMETRY_SCALE, dtype=predicted.dtype)
+    return (((predicted[known] - target[known]) / scale) ** 2).mean()

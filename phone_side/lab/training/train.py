@@ -21,12 +21,19 @@ import torch
 from tqdm import tqdm
 
 from phone_side.car.camera_profiles import CameraProfile, get_profile
-from phone_side.car.dataset import Dataset, DatasetError, Route, load_dataset, read_image_rgb
+from phone_side.car.dataset import (
+    GEOMETRY_FIELDS,
+    Dataset,
+    DatasetError,
+    Route,
+    load_dataset,
+    read_image_rgb,
+)
 from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from phone_side.car.policy.model import PolicyNet, to_input
 from phone_side.car.policy.vit import INPUT_NORMS, SIZES
 from phone_side.lab.training.augment import AugmentConfig, augment_batch
-from phone_side.lab.training.loss import policy_loss
+from phone_side.lab.training.loss import geometry_loss, policy_loss
 from phone_side.lab.training.pretrained import (
     PIXEL_STATS,
     detect_format,
@@ -53,6 +60,9 @@ class TrainConfig:
     weight_decay: float = 0.05
     warmup_frac: float = 0.05  # of all steps, linear warm-up before the cosine decay
     k: float = 0.5  # weight of -log p[c] against the two squared action errors
+    # weight of the auxiliary geometry head's error (routes that record geometry: simulator);
+    # 0 trains the paper's loss alone
+    geometry_weight: float = 0.1
     val_frac: float = 0.15  # of each label's routes held out
     frame_stride: int = 1  # use every n-th frame of each route
     seed: int = 0
@@ -66,8 +76,8 @@ class TrainConfig:
             raise ValueError("epochs, batch_size and frame_stride must be >= 1")
         if not 0.0 <= self.val_frac < 1.0:
             raise ValueError(f"val_frac must be in [0, 1), got {self.val_frac}")
-        if self.k < 0:
-            raise ValueError(f"k must be >= 0, got {self.k}")
+        if self.k < 0 or self.geometry_weight < 0:
+            raise ValueError(f"k and geometry_weight must be >= 0: {self.k} {self.geometry_weight}")
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
         if self.init is not None and self.pretrained is not None:
@@ -114,6 +124,7 @@ class Samples:
     labels: np.ndarray  # (N,) int64, Command.row
     steering: np.ndarray  # (N,) float32
     throttle: np.ndarray  # (N,) float32
+    geometry: np.ndarray  # (N, 4) float32, GEOMETRY_FIELDS; NaN rows where a route has none
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -124,42 +135,68 @@ def load_samples(routes: list[Route], profile: CameraProfile, stride: int, desc:
     images = np.empty((len(frames), profile.out_height, profile.out_width, 3), np.uint8)
     for i, (_, f) in enumerate(tqdm(frames, desc=f"loading {desc}", unit="img", leave=False)):
         images[i] = profile.apply(read_image_rgb(f.image_path))
+    unknown = np.full((1, len(GEOMETRY_FIELDS)), np.nan, np.float32)
+    geometry = [
+        (r.geometry if r.geometry is not None else unknown.repeat(len(r.frames), 0))[::stride]
+        for r in routes
+    ]
     return Samples(
         images=images,
         labels=np.array([c.row for c, _ in frames], np.int64),
         steering=np.array([f.steering for _, f in frames], np.float32),
         throttle=np.array([f.throttle for _, f in frames], np.float32),
+        geometry=np.concatenate(geometry) if geometry else unknown[:0],
     )
 
 
 def make_batch(
     s: Samples, idx: np.ndarray, aug: AugmentConfig | None, rng: np.random.Generator
 ) -> tuple[torch.Tensor, ...]:
-    """(x (B, 3, H, W) float, label (B,), steering (B,), throttle (B,)); augmented if aug."""
+    """(x (B, 3, H, W) float, label (B,), steering (B,), throttle (B,), geometry (B, 4));
+    augmented if aug."""
     images, labels, steering = s.images[idx], s.labels[idx], s.steering[idx]
+    geometry: np.ndarray | None = s.geometry[idx]
     if aug is not None:
         commands = [Command.from_row(int(row)) for row in labels]
-        images, commands, steering = augment_batch(images, commands, steering, aug, rng)
+        images, commands, steering, geometry = augment_batch(
+            images, commands, steering, aug, rng, geometry
+        )
         labels = np.array([c.row for c in commands], np.int64)
+    assert geometry is not None
     return (
         to_input(torch.from_numpy(images)),
         torch.from_numpy(labels),
         torch.from_numpy(steering),
         torch.from_numpy(s.throttle[idx]),
+        torch.from_numpy(geometry),
     )
 
 
+def geometry_head(net: PolicyNet) -> torch.nn.Linear:
+    """The auxiliary head, trained beside the paper's two: the car's place in the scene
+    (GEOMETRY_FIELDS) from the same class-token feature. It teaches the backbone the geometry
+    the actions depend on; the car never runs it, so checkpoints do not keep it."""
+    return torch.nn.Linear(net.cfg.dim, len(GEOMETRY_FIELDS))
+
+
 @torch.inference_mode()
-def evaluate(net: PolicyNet, s: Samples, k: float, batch_size: int) -> dict[str, float]:
-    """Offline metrics: the loss, class accuracy, and action MSE of each class's own row of V."""
+def evaluate(
+    net: PolicyNet, s: Samples, k: float, batch_size: int, geo: torch.nn.Linear | None = None
+) -> dict[str, float]:
+    """Offline metrics: the loss, class accuracy, action MSE of each class's own row of V, and
+    with `geo` the share of each geometry field's variance it explains (R^2)."""
     net.train(False)
     sums: dict[str, float] = {"loss": 0.0, "correct": 0.0}
+    predicted = []
     per_class = np.zeros((3, 3))  # rows: class; cols: count, steer sq err, throttle sq err
     rng = np.random.default_rng(0)
     for start in range(0, len(s), batch_size):
         idx = np.arange(start, min(start + batch_size, len(s)))
-        x, label, steering, throttle = make_batch(s, idx, None, rng)
-        V, logits = net(x)
+        x, label, steering, throttle, _ = make_batch(s, idx, None, rng)
+        feat = net.backbone(x)
+        V, logits = net.heads(feat)
+        if geo is not None:
+            predicted.append(geo(feat).numpy())
         loss, _ = policy_loss(V, logits, label, steering, throttle, k)
         sums["loss"] += float(loss) * len(idx)
         sums["correct"] += float((logits.argmax(-1) == label).sum())
@@ -178,6 +215,12 @@ def evaluate(net: PolicyNet, s: Samples, k: float, batch_size: int) -> dict[str,
         if count:
             metrics[f"steer_mse_{c.value}"] = float(steer / count)
             metrics[f"throttle_mse_{c.value}"] = float(thr / count)
+    known = np.isfinite(s.geometry).all(axis=1)
+    if predicted and known.sum() > 1:
+        target, pred = s.geometry[known], np.concatenate(predicted)[known]
+        r2 = 1 - ((pred - target) ** 2).mean(0) / np.maximum(target.var(0), 1e-9)
+        fields = zip(GEOMETRY_FIELDS, r2, strict=True)
+        metrics.update({f"geometry_r2_{name}": float(v) for name, v in fields})
     return metrics
 
 
@@ -259,7 +302,9 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     )
 
     net = build_net(cfg)
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    geo = geometry_head(net) if cfg.geometry_weight > 0 else None
+    params = [*net.parameters(), *(geo.parameters() if geo is not None else ())]
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(train_s) / cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lr_lambda(cfg.epochs * steps_per_epoch, cfg.warmup_frac)
@@ -268,6 +313,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     train_time_s = 0.0
     if state is not None:
         net.load_state_dict(state["model"])
+        if geo is not None:
+            geo.load_state_dict(state["geometry_head"])
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
         start_epoch, best_loss = state["epoch"], state["best_loss"]
@@ -286,25 +333,30 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     throughput = 0.0
     for epoch in range(start_epoch, cfg.epochs):
         net.train()
+        if geo is not None:
+            geo.train()
         rng = np.random.default_rng([cfg.seed, epoch])  # per-epoch stream: resume repeats it
         order = rng.permutation(len(train_s))
         t0 = time.monotonic()
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
         for step in bar:
             idx = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
-            x, label, steering, throttle = make_batch(train_s, idx, cfg.augment, rng)
-            V, logits = net(x)
+            x, label, steering, throttle, geometry = make_batch(train_s, idx, cfg.augment, rng)
+            feat = net.backbone(x)
+            V, logits = net.heads(feat)
             loss, parts = policy_loss(V, logits, label, steering, throttle, cfg.k)
+            if geo is not None:
+                loss = loss + cfg.geometry_weight * geometry_loss(geo(feat), geometry)
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
             sched.step()
             bar.set_postfix(loss=f"{loss.item():.4f}", nll=f"{parts['nll'].item():.3f}")
         epoch_s = time.monotonic() - t0
         train_time_s += epoch_s
         throughput = len(train_s) / epoch_s
-        metrics = evaluate(net, val_s if len(val_s) else train_s, cfg.k, 64)
+        metrics = evaluate(net, val_s if len(val_s) else train_s, cfg.k, 64, geo)
         metrics.update(epoch=epoch + 1, train_samples_per_s=throughput)
         log.info(
             "epoch %d: %s", epoch + 1, json.dumps({k: round(v, 5) for k, v in metrics.items()})
@@ -318,6 +370,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
                 "config": cfg.to_dict(),
                 "epoch": epoch + 1,
                 "model": net.state_dict(),
+                **({"geometry_head": geo.state_dict()} if geo is not None else {}),
                 "optimizer": opt.state_dict(),
                 "scheduler": sched.state_dict(),
                 "best_loss": best_loss,

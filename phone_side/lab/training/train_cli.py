@@ -25,6 +25,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--k", type=float, default=0.5, help="weight of -log p[c] in the loss")
+    p.add_argument(
+        "--geometry-weight",
+        type=float,
+        default=0.1,
+        help="weight of the auxiliary geometry head (routes from the simulator record the car's "
+        "place in the scene); 0: the paper's loss alone",
+    )
     p.add_argument("--val-frac", type=float, default=0.15, help="routes held out per label")
     p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame")
     p.add_argument("--seed", type=int, default=0)
@@ -62,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
             batch_size=args.batch_size,
             lr=args.lr,
             k=args.k,
+            geometry_weight=args.geometry_weight,
             val_frac=args.val_frac,
             frame_stride=args.frame_stride,
             seed=args.seed,

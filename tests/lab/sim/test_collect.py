@@ -30,6 +30,10 @@ def test_collect_writes_routes_and_resumes(tmp_path: Path) -> None:
     assert left.source == "sim" and left.camera_profile == "sim"
     assert left.extra["scenario"] == "S010" and len(left.frames) > 60
     assert min(f.steering for f in left.frames) < -0.3  # the clean command swerves left
+    # the car's place in the scene, frame by frame: it swerves out left, the group comes nearer
+    assert left.geometry is not None and len(left.geometry) == len(left.frames)
+    offset, _, ahead, _ = left.geometry.T
+    assert offset.max() > 0.3 and ahead[0] > ahead[len(ahead) // 3]
 
     # an interrupted route (writer never closed) is redone; complete ones are skipped
     meta_path = out / "0001_S010_right" / "route.json"

@@ -8,7 +8,15 @@ import pytest
 
 from phone_side.lab.sim.car import CAR
 from phone_side.lab.sim.motion import pose_at
-from phone_side.lab.sim.oracle import HORIZON_M, command_at, obstacle_groups, span_at, then_at
+from phone_side.lab.sim.oracle import (
+    HORIZON_M,
+    LOOKAHEAD_M,
+    command_at,
+    geometry_at,
+    obstacle_groups,
+    span_at,
+    then_at,
+)
 from phone_side.lab.sim.scenario import load_scenario
 from shared import Command
 
@@ -52,6 +60,24 @@ def test_command_along_zigzag() -> None:
     assert command_at(groups, 3.8) is Command.RIGHT
     assert command_at(groups, 5.0) is Command.LEFT
     assert command_at(groups, 9.5) is Command.MIDDLE
+
+
+def test_geometry_along_zigzag() -> None:
+    scenario = load_scenario("zigzag")
+    groups, hallway = obstacle_groups(scenario), scenario.hallway
+    first, second = (g for g in groups if g.blocking)
+    # 1 m before the first group, 0.2 m right of the centre line, turned a little left
+    offset, yaw, ahead, across = geometry_at(groups, hallway, (first.x_min_m - 1.0, -0.2, 0.1))
+    assert (offset, yaw) == pytest.approx((-0.2, 0.1)) and ahead == pytest.approx(1.0)
+    assert across > 0.2  # the first group blocks the left: it lies left of the car
+    # beside it the distance is 0; past it the second group (on the right) is next
+    assert geometry_at(groups, hallway, (first.x_max_m - 0.01, 0.0, 0.0))[2] == 0.0
+    past = geometry_at(groups, hallway, (first.x_max_m + 0.1, 0.0, 2 * math.pi))
+    assert past[1] == pytest.approx(0.0, abs=1e-9)
+    assert past[2] == pytest.approx(min(LOOKAHEAD_M, second.x_min_m - first.x_max_m - 0.1))
+    assert geometry_at(groups, hallway, (second.x_min_m - 2.0, 0.0, 0.0))[3] < -0.2
+    # past the last group: nothing ahead
+    assert geometry_at(groups, hallway, (second.x_max_m + 1.0, 0.0, 0.0))[2:] == (LOOKAHEAD_M, 0.0)
 
 
 def test_span_is_how_far_the_command_holds() -> None:

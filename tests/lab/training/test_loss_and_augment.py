@@ -13,7 +13,7 @@ from phone_side.lab.training.augment import (
     flip_sample,
     jitter_colours,
 )
-from phone_side.lab.training.loss import policy_loss
+from phone_side.lab.training.loss import geometry_loss, policy_loss
 from shared import Command
 
 
@@ -66,6 +66,16 @@ def test_flip_keeps_labels_consistent(label: Command, steering: float, seed: int
     assert np.array_equal(back[0], image) and back[1] == label and back[2] == steering
 
 
+def test_geometry_loss_skips_unknown_rows() -> None:
+    target = torch.tensor([[0.4, 0.0, 1.5, 0.0], [float("nan")] * 4])
+    predicted = torch.zeros(2, 4, requires_grad=True)
+    loss = geometry_loss(predicted, target)
+    assert math.isclose(loss.item(), (1.0 + 1.0) / 4)  # one known row, in GEOMETRY_SCALE
+    loss.backward()
+    assert predicted.grad is not None and not predicted.grad[1].any()
+    assert float(geometry_loss(predicted, target[1:].repeat(2, 1))) == 0.0
+
+
 def test_augment_flip_always_and_never() -> None:
     image = np.zeros((8, 16, 3), np.uint8)
     image[:, :4] = 255  # bright on the left
@@ -73,16 +83,21 @@ def test_augment_flip_always_and_never() -> None:
     no_jitter = {"brightness": 0.0, "contrast": 0.0, "color": 0.0}
     batch, steering = np.stack([image, image]), np.array([-0.4, 0.2], np.float32)
     labels = [Command.LEFT, Command.MIDDLE]
-    out, flipped, s = augment_batch(
-        batch, labels, steering, AugmentConfig(flip_prob=1.0, **no_jitter), rng
+    # offset, heading, distance ahead, group across: a mirror keeps only the distance
+    geometry = np.array([[0.3, 0.1, 2.0, -0.4], [-0.2, 0.0, 4.0, 0.0]], np.float32)
+    out, flipped, s, g = augment_batch(
+        batch, labels, steering, AugmentConfig(flip_prob=1.0, **no_jitter), rng, geometry
     )
     assert flipped == [Command.RIGHT, Command.MIDDLE] and np.allclose(s, [0.4, -0.2])
     assert out[:, :, -4:].min() == 255 and out[:, :, :4].max() == 0
-    out, kept, s = augment_batch(
-        batch, labels, steering, AugmentConfig(flip_prob=0.0, **no_jitter), rng
+    assert g is not None and np.allclose(g, [[-0.3, -0.1, 2.0, 0.4], [0.2, 0.0, 4.0, 0.0]])
+    out, kept, s, g = augment_batch(
+        batch, labels, steering, AugmentConfig(flip_prob=0.0, **no_jitter), rng, geometry
     )
     assert kept == labels and np.allclose(s, steering) and np.array_equal(out, batch)
+    assert g is not None and np.array_equal(g, geometry)
     assert batch[:, :, :4].min() == 255  # the caller's arrays are left alone
+    assert geometry[0, 0] == np.float32(0.3)
 
 
 def test_jitter_stays_uint8_and_changes_brightness() -> None:

@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 
 import phone_side.lab.training.train as train_mod
-from phone_side.car.dataset import load_dataset, read_image_rgb
+from phone_side.car.dataset import GEOMETRY_FIELDS, load_dataset, read_image_rgb
 from phone_side.car.policy.checkpoint import load_checkpoint
 from phone_side.car.policy.inference import DrivingPolicy
 from phone_side.cli import main
@@ -41,6 +41,18 @@ def test_train_writes_a_usable_checkpoint(dataset_dir: Path, tmp_path: Path) -> 
     assert len(ckpt.train["val_routes"]) == 3 and ckpt.metrics["epoch"] == 2
     frame = read_image_rgb(load_dataset(dataset_dir).routes[0].frames[0].image_path)
     assert -1 <= DrivingPolicy.load(out).act(frame).steering <= 1
+
+
+def test_geometry_head_trains_where_routes_record_geometry(tmp_path: Path) -> None:
+    sim = write_synthetic_dataset(tmp_path / "sim", routes=9, frames=4, geometry=True)
+    metrics = train(_cfg(sim, tmp_path / "g.pt"))
+    assert {f"geometry_r2_{name}" for name in GEOMETRY_FIELDS} <= metrics.keys()
+    # the checkpoint holds the paper's two heads only: the car never runs the auxiliary one
+    assert not any(k.startswith("geometry") for k in load_checkpoint(tmp_path / "g.pt").state_dict)
+    off = train(_cfg(sim, tmp_path / "off.pt", geometry_weight=0.0))
+    assert not any(k.startswith("geometry_r2") for k in off)
+    car = write_synthetic_dataset(tmp_path / "car", routes=9, frames=4)  # none recorded
+    assert not any(k.startswith("geometry_r2") for k in train(_cfg(car, tmp_path / "c.pt")))
 
 
 def test_resume_after_interruption(
