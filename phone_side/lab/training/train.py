@@ -61,8 +61,8 @@ class TrainConfig:
     warmup_frac: float = 0.05  # of all steps, linear warm-up before the cosine decay
     k: float = 0.5  # weight of -log p[c] against the two squared action errors
     # weight of the auxiliary geometry head's error (routes that record geometry: simulator);
-    # 0 trains the paper's loss alone
-    geometry_weight: float = 0.1
+    # 0 trains the paper's loss alone (docs/policy.md: why it is not on by default)
+    geometry_weight: float = 0.0
     val_frac: float = 0.15  # of each label's routes held out
     frame_stride: int = 1  # use every n-th frame of each route
     seed: int = 0
@@ -301,6 +301,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         [r.id for r in val_routes],
     )
 
+    torch.manual_seed(cfg.seed)  # the initial weights too: a rerun makes the same network
     net = build_net(cfg)
     geo = geometry_head(net) if cfg.geometry_weight > 0 else None
     params = [*net.parameters(), *(geo.parameters() if geo is not None else ())]
