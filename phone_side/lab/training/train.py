@@ -61,8 +61,8 @@ class TrainConfig:
     warmup_frac: float = 0.05  # of all steps, linear warm-up before the cosine decay
     k: float = 0.5  # weight of -log p[c] against the two squared action errors
     # weight of the auxiliary geometry head's error (routes that record geometry: simulator);
-    # 0 trains the paper's loss alone (docs/policy.md: why it is not on by default)
-    geometry_weight: float = 0.0
+    # 0 trains the paper's loss alone (docs/policy.md, geometry as an auxiliary target)
+    geometry_weight: float = 0.1
     val_frac: float = 0.15  # of each label's routes held out
     frame_stride: int = 1  # use every n-th frame of each route
     seed: int = 0

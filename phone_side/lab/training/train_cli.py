@@ -28,9 +28,9 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--geometry-weight",
         type=float,
-        default=0.0,
-        help="weight of the auxiliary geometry head, e.g. 0.1 (routes from the simulator record "
-        "the car's place in the scene); 0: the paper's loss alone (docs/policy.md)",
+        default=0.1,
+        help="weight of the auxiliary geometry head (routes from the simulator record the car's "
+        "place in the scene; others train without it); 0: the paper's loss alone",
     )
     p.add_argument("--val-frac", type=float, default=0.15, help="routes held out per label")
     p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame")

@@ -45,15 +45,14 @@ def test_train_writes_a_usable_checkpoint(dataset_dir: Path, tmp_path: Path) -> 
 
 def test_geometry_head_trains_where_routes_record_geometry(tmp_path: Path) -> None:
     sim = write_synthetic_dataset(tmp_path / "sim", routes=9, frames=4, geometry=True)
-    metrics = train(_cfg(sim, tmp_path / "g.pt", geometry_weight=0.1))
+    metrics = train(_cfg(sim, tmp_path / "g.pt"))  # on by default
     assert {f"geometry_r2_{name}" for name in GEOMETRY_FIELDS} <= metrics.keys()
     # the checkpoint holds the paper's two heads only: the car never runs the auxiliary one
     assert not any(k.startswith("geometry") for k in load_checkpoint(tmp_path / "g.pt").state_dict)
-    off = train(_cfg(sim, tmp_path / "off.pt"))  # the default: the paper's loss alone
+    off = train(_cfg(sim, tmp_path / "off.pt", geometry_weight=0.0))  # the paper's loss alone
     assert not any(k.startswith("geometry_r2") for k in off)
     car = write_synthetic_dataset(tmp_path / "car", routes=9, frames=4)  # none recorded
-    on_car = train(_cfg(car, tmp_path / "c.pt", geometry_weight=0.1))
-    assert not any(k.startswith("geometry_r2") for k in on_car)
+    assert not any(k.startswith("geometry_r2") for k in train(_cfg(car, tmp_path / "c.pt")))
 
 
 def test_resume_after_interruption(
