@@ -114,15 +114,14 @@ def augment_batch(
     steering: np.ndarray,
     cfg: AugmentConfig,
     rng: np.random.Generator,
-    geometry: np.ndarray | None = None,
-) -> tuple[np.ndarray, list[Command], np.ndarray, np.ndarray | None]:
+    geometry: np.ndarray,
+) -> tuple[np.ndarray, list[Command], np.ndarray, np.ndarray]:
     """Random label-safe augmentations of a batch of training samples, one draw per sample;
-    geometry (B, 4), if given, is mirrored with the frames that are flipped."""
+    their geometry (B, 4) is mirrored with the frames that are flipped."""
     images_rgb, labels, steering = images_rgb.copy(), list(labels), steering.copy()
     flipped = np.flatnonzero(rng.random(len(labels)) < cfg.flip_prob)
     for i in flipped:
         images_rgb[i], labels[i], steering[i] = flip_sample(images_rgb[i], labels[i], steering[i])
-    if geometry is not None:
-        geometry = geometry.copy()
-        geometry[flipped] *= GEOMETRY_MIRROR
+    geometry = geometry.copy()
+    geometry[flipped] *= GEOMETRY_MIRROR
     return jitter_colours(images_rgb, cfg, rng), labels, steering, geometry

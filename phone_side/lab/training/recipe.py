@@ -1,12 +1,13 @@
 """`codriver-car recipe`: the whole making of a shipped policy, from generated scenes to a model.
 
-The `generalist` recipe (it made the shipped generalist.pt) keeps the paper's protocol and
-randomizes everything else: one group ahead with both sides free gives a LEFT and a RIGHT
-route, an empty hall a MIDDLE route, every scene drawn fresh by the generator (train split),
-seen through the phone camera's full frame and the car's `iphone` crop. Then DAgger: the
-trained policy drives new scenes told each route's side, the expert labels the states it
-visits, and training goes on from its weights on all the data. Every step is skipped when its
-output is already complete, so an interrupted run continues where it stopped.
+The `generalist` recipe (before its geometry head, it made the shipped generalist.pt) keeps
+the paper's protocol and randomizes everything else: one group ahead with both sides free
+gives a LEFT and a RIGHT route, an empty hall a MIDDLE route, every scene drawn fresh by the
+generator (train split), seen through the phone camera's full frame and the car's `iphone`
+crop. Then DAgger: the trained policy drives new scenes told each route's side, the expert
+labels the states it visits, and training goes on from its weights on all the data. Every step
+is skipped when its output is already complete, so an interrupted run continues where it
+stopped.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ class Recipe:
     size: str = "micro-half"  # a quarter of micro's tokens: four times the epochs an hour gives
     augment: str = "strong"
     input_norm: str = "per_image"
+    geometry_weight: float = 0.1  # the auxiliary geometry head (docs/policy.md)
     lr: float = 1e-3
     dagger_lr: float = 5e-4
     batch_size: int = 32
@@ -111,6 +113,7 @@ def run_recipe(
                 threads=threads,
                 augment=AUGMENT_PRESETS[recipe.augment],
                 input_norm=recipe.input_norm,
+                geometry_weight=recipe.geometry_weight,
                 **kwargs,
             ),
             resume=True,

@@ -155,14 +155,13 @@ def make_batch(
     """(x (B, 3, H, W) float, label (B,), steering (B,), throttle (B,), geometry (B, 4));
     augmented if aug."""
     images, labels, steering = s.images[idx], s.labels[idx], s.steering[idx]
-    geometry: np.ndarray | None = s.geometry[idx]
+    geometry = s.geometry[idx]
     if aug is not None:
         commands = [Command.from_row(int(row)) for row in labels]
         images, commands, steering, geometry = augment_batch(
             images, commands, steering, aug, rng, geometry
         )
         labels = np.array([c.row for c in commands], np.int64)
-    assert geometry is not None
     return (
         to_input(torch.from_numpy(images)),
         torch.from_numpy(labels),
@@ -334,8 +333,6 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     throughput = 0.0
     for epoch in range(start_epoch, cfg.epochs):
         net.train()
-        if geo is not None:
-            geo.train()
         rng = np.random.default_rng([cfg.seed, epoch])  # per-epoch stream: resume repeats it
         order = rng.permutation(len(train_s))
         t0 = time.monotonic()

@@ -90,12 +90,12 @@ def test_augment_flip_always_and_never() -> None:
     )
     assert flipped == [Command.RIGHT, Command.MIDDLE] and np.allclose(s, [0.4, -0.2])
     assert out[:, :, -4:].min() == 255 and out[:, :, :4].max() == 0
-    assert g is not None and np.allclose(g, [[-0.3, -0.1, 2.0, 0.4], [0.2, 0.0, 4.0, 0.0]])
+    assert np.allclose(g, [[-0.3, -0.1, 2.0, 0.4], [0.2, 0.0, 4.0, 0.0]])
     out, kept, s, g = augment_batch(
         batch, labels, steering, AugmentConfig(flip_prob=0.0, **no_jitter), rng, geometry
     )
     assert kept == labels and np.allclose(s, steering) and np.array_equal(out, batch)
-    assert g is not None and np.array_equal(g, geometry)
+    assert np.array_equal(g, geometry)
     assert batch[:, :, :4].min() == 255  # the caller's arrays are left alone
     assert geometry[0, 0] == np.float32(0.3)
 
