@@ -5,9 +5,11 @@ the paper's protocol and randomizes everything else: one group ahead with both s
 gives a LEFT and a RIGHT route, an empty hall a MIDDLE route, every scene drawn fresh by the
 generator (train split), seen through the phone camera's full frame and the car's `iphone`
 crop. Then DAgger: the trained policy drives new scenes told each route's side, the expert
-labels the states it visits, and training goes on from its weights on all the data. Every step
-is skipped when its output is already complete, so an interrupted run continues where it
-stopped.
+labels the states it visits, and training goes on from its weights on all the data. Last, every
+round's model drives the same train-split courses (check.py) and the one that drives the most
+of them ships: the rounds' models spread widely, and offline loss does not say which drives
+best. Every step is skipped when its output is already complete, so an interrupted run
+continues where it stopped.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from phone_side.lab.training.check import CHECK_SCENES
+
 log = logging.getLogger(__name__)
 
 
@@ -32,7 +36,7 @@ class Recipe:
     dagger_scenes: int = 16  # fresh scenes of each family per round
     epochs: int = 8
     dagger_epochs: int = 3
-    hz: float = 15.0  # recording rate: neighbouring frames at 30 Hz are near copies
+    hz: float = 15.0  # recording (and check) rate: neighbouring frames at 30 Hz are near copies
     camera: str = "iphone"
     size: str = "micro-half"  # a quarter of micro's tokens: four times the epochs an hour gives
     augment: str = "strong"
@@ -42,6 +46,7 @@ class Recipe:
     dagger_lr: float = 5e-4
     batch_size: int = 32
     seed: int = 0
+    check_scenes: tuple[tuple[str, int], ...] = CHECK_SCENES  # (family, seeds) of check.py
 
 
 RECIPES = {
@@ -49,6 +54,7 @@ RECIPES = {
     "smoke": Recipe(
         "a minute-long run of every step (tests)",
         scenes=1, dagger_rounds=1, dagger_scenes=1, epochs=1, dagger_epochs=1, camera="sim",
+        check_scenes=(("one", 1),),
     ),
 }  # fmt: skip
 
@@ -61,6 +67,7 @@ def run_recipe(
     from phone_side.lab.sim.collect import SteeringNoise, collect
     from phone_side.lab.sim.generate import write_scenes
     from phone_side.lab.training.augment import AUGMENT_PRESETS
+    from phone_side.lab.training.check import check_policy, write_check_scenes
     from phone_side.lab.training.train import TrainConfig, train
 
     work.mkdir(parents=True, exist_ok=True)
@@ -121,10 +128,23 @@ def run_recipe(
         step(f"train {tag}", t0, samples=metrics.get("samples"), class_acc=metrics.get("class_acc"))
         return metrics
 
+    def check(model: Path, scenes: list[Path]) -> int:
+        """Courses `model` drives to the goal (kept in MODEL.check.json: a rerun reads it)."""
+        saved = model.with_name(model.name + ".check.json")
+        if not saved.is_file():
+            t0 = time.monotonic()
+            results = check_policy(model, scenes, recipe.camera, recipe.hz, workers)
+            failed = [f"{Path(r.scene).stem} {r.outcome} {r.detail}" for r in results if
+                      r.outcome != "success"]  # fmt: skip
+            saved.write_text(json.dumps({"passed": len(results) - len(failed), "failed": failed}))
+            step(f"check {model.stem}", t0, passed=len(results) - len(failed), failed=failed)
+        return int(json.loads(saved.read_text())["passed"])
+
     gather(scenes(range(recipe.scenes), "round 0"), "round 0")
     model = work / "round0.pt"
     if not model.is_file():
         fit(model, "round 0", epochs=recipe.epochs, lr=recipe.lr)
+    rounds = [model]
     for r in range(1, recipe.dagger_rounds + 1):
         first = recipe.scenes + (r - 1) * recipe.dagger_scenes
         fresh = scenes(range(first, first + recipe.dagger_scenes), f"round {r}")
@@ -135,9 +155,14 @@ def run_recipe(
                 nxt, f"round {r}", epochs=recipe.dagger_epochs, lr=recipe.dagger_lr, init=str(model)
             )
         model = nxt
+        rounds.append(model)
+    check_scenes = write_check_scenes(work / "check", recipe.check_scenes)
+    passed = [check(m, check_scenes) for m in rounds]
+    best = max(range(len(rounds)), key=lambda i: (passed[i], i))  # a tie: the later round
     out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(model, out)
+    shutil.copyfile(rounds[best], out)
     report["seconds"] = round(time.monotonic() - t_start, 1)
+    report["check"] = {"courses": len(check_scenes), "passed": passed, "chosen": best}
     report["model"] = str(out)
     (work / "recipe.json").write_text(json.dumps(report, indent=1) + "\n")
     return report

@@ -17,7 +17,7 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     steps = [s["step"] for s in report["steps"]]
     assert steps == [
         "scenes round 0", "collect round 0", "train round 0",
-        "scenes round 1", "collect dagger 1", "train round 1",
+        "scenes round 1", "collect dagger 1", "train round 1", "check round0", "check round1",
     ]  # fmt: skip
     routes = load_dataset(tmp_path / "work" / "routes").routes
     drivers = {r.id: r.extra["driver"] for r in routes}
@@ -25,10 +25,11 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     assert all(i.startswith("dagger1_") for i, d in drivers.items() if d == "policy")
     policy = load_policy(tmp_path / "model.pt")
     assert policy.profile.name == "sim"
-    assert json.loads((tmp_path / "work" / "recipe.json").read_text())["steps"][-1]["step"] == (
-        "train round 1"
-    )
-    # a second run finds every step done and only copies the model again
+    check = json.loads((tmp_path / "work" / "recipe.json").read_text())["check"]
+    assert check["courses"] == 1 and len(check["passed"]) == 2
+    chosen = tmp_path / "work" / f"round{check['chosen']}.pt"  # the round that drove the most
+    assert (tmp_path / "model.pt").read_bytes() == chosen.read_bytes()
+    # a second run finds every step done, the checks too, and only copies the model again
     again = run_recipe(recipe, tmp_path / "work", tmp_path / "model.pt", workers=1, threads=1)
     assert [s["step"] for s in again["steps"]] == [
         "scenes round 0", "collect round 0", "scenes round 1", "collect dagger 1",
