@@ -339,8 +339,11 @@ def test_a_middle_while_the_obstacle_is_still_seen_keeps_the_side(middle_ahead: 
     rig.tick()
     rig.link.answer(rig.link.frames[-1], Command.RIGHT)
     assert rig.tick().decision.command is Command.RIGHT
-    while len(rig.link.frames) < 2:  # the next frame sent
+    for _ in range(300):  # 10 s of ticks at most, until the next frame is sent
+        if len(rig.link.frames) >= 2:
+            break
         rig.tick()
+    assert len(rig.link.frames) == 2
     rig.link.answer(rig.link.frames[-1], Command.MIDDLE)  # a misreading of the same obstacle
     report = rig.tick()
     assert report.decision.mode is Mode.ADVISED and report.held is not None
