@@ -45,6 +45,7 @@ class Recipe:
     lr: float = 1e-3
     dagger_lr: float = 5e-4
     batch_size: int = 32
+    keep: str = "last"  # each round's last epoch: the check, not the val loss, picks (step 5)
     seed: int = 0
     check_scenes: tuple[tuple[str, int], ...] = CHECK_SCENES  # (family, seeds) of check.py
 
@@ -116,6 +117,7 @@ def run_recipe(
                 size=recipe.size,
                 camera_profile=recipe.camera,
                 batch_size=recipe.batch_size,
+                keep=recipe.keep,
                 seed=recipe.seed,
                 threads=threads,
                 augment=AUGMENT_PRESETS[recipe.augment],

@@ -2,7 +2,8 @@
 
 The split is by route (never by frame: neighbouring frames are near copies) and per label, so
 validation sees every route type. Every epoch writes a resumable training state beside the
-model; the model file holds the weights with the best validation loss so far.
+model; the model file holds the weights with the best validation loss so far, or (`keep`
+"last") the last epoch's, where the cosine decay ends.
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    keep: str = "best"  # which epoch the model file holds: "best" validation loss, or "last"
 
     def __post_init__(self) -> None:
         if self.size not in SIZES:
@@ -80,6 +82,8 @@ class TrainConfig:
             raise ValueError(f"k and geometry_weight must be >= 0: {self.k} {self.geometry_weight}")
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
+        if self.keep not in ("best", "last"):
+            raise ValueError(f"keep must be 'best' or 'last', got {self.keep!r}")
         if self.init is not None and self.pretrained is not None:
             raise ValueError("give a checkpoint to start from or pretrained weights, not both")
 
@@ -359,7 +363,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         log.info(
             "epoch %d: %s", epoch + 1, json.dumps({k: round(v, 5) for k, v in metrics.items()})
         )
-        if metrics["loss"] < best_loss or not len(val_s):
+        if metrics["loss"] < best_loss or not len(val_s) or cfg.keep == "last":
             best_loss, best_metrics = metrics["loss"], metrics
             best_sd = {k: v.clone() for k, v in net.state_dict().items()}
             save_checkpoint(cfg.out, checkpoint(best_sd, best_metrics))

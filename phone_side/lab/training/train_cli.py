@@ -50,6 +50,12 @@ def register(subparsers: Any) -> None:
         help="normalise pixels by fixed statistics or by each frame's own (white balance)",
     )
     p.add_argument("--init", help="policy checkpoint to start from instead of random weights")
+    p.add_argument(
+        "--keep",
+        choices=("best", "last"),
+        default="best",
+        help="the epoch the model file holds: the lowest validation loss, or the last one",
+    )
     p.add_argument("--resume", action="store_true", help="continue from MODEL.state if present")
     p.set_defaults(func=run)
 
@@ -77,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
             augment=AUGMENT_PRESETS[args.augment],
             input_norm=args.input_norm,
             init=args.init,
+            keep=args.keep,
         )
     except ValueError as e:  # a bad option value
         print(f"codriver-car train: error: {e}")

@@ -17,7 +17,7 @@ from tests.policy_fixtures import write_synthetic_dataset
 
 
 def _cfg(data: Path, out: Path, **kw: Any) -> TrainConfig:
-    return TrainConfig(data=str(data), out=str(out), epochs=2, batch_size=8, threads=1, **kw)
+    return TrainConfig(**{"epochs": 2, **kw}, data=str(data), out=str(out), batch_size=8, threads=1)
 
 
 def test_split_is_by_route_and_per_label(tmp_path: Path) -> None:
@@ -41,6 +41,18 @@ def test_train_writes_a_usable_checkpoint(dataset_dir: Path, tmp_path: Path) -> 
     assert len(ckpt.train["val_routes"]) == 3 and ckpt.metrics["epoch"] == 2
     frame = read_image_rgb(load_dataset(dataset_dir).routes[0].frames[0].image_path)
     assert -1 <= DrivingPolicy.load(out).act(frame).steering <= 1
+
+
+@pytest.mark.parametrize(("keep", "epoch"), [("best", 1), ("last", 3)])
+def test_the_model_file_keeps_the_best_or_the_last_epoch(
+    keep: str, epoch: int, dataset_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    losses = iter([0.1, 0.5, 0.9])  # validation loss rising after the first epoch
+    monkeypatch.setattr(train_mod, "evaluate", lambda *a, **k: {"loss": next(losses)})
+    train(_cfg(dataset_dir, tmp_path / "m.pt", epochs=3, keep=keep))
+    assert load_checkpoint(tmp_path / "m.pt").metrics["epoch"] == epoch
+    with pytest.raises(ValueError, match="keep"):
+        _cfg(dataset_dir, tmp_path / "x.pt", keep="first")
 
 
 def test_geometry_head_trains_where_routes_record_geometry(tmp_path: Path) -> None:
