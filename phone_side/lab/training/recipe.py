@@ -144,7 +144,7 @@ def run_recipe(
 
     gather(scenes(range(recipe.scenes), "round 0"), "round 0")
     model = work / "round0.pt"
-    if not model.is_file():
+    if not trained(model):
         fit(model, "round 0", epochs=recipe.epochs, lr=recipe.lr)
     rounds = [model]
     for r in range(1, recipe.dagger_rounds + 1):
@@ -152,7 +152,7 @@ def run_recipe(
         fresh = scenes(range(first, first + recipe.dagger_scenes), f"round {r}")
         gather(fresh, f"dagger {r}", policy=str(model), prefix=f"dagger{r}_")
         nxt = work / f"round{r}.pt"
-        if not nxt.is_file():
+        if not trained(nxt):
             fit(
                 nxt, f"round {r}", epochs=recipe.dagger_epochs, lr=recipe.dagger_lr, init=str(model)
             )
@@ -168,6 +168,14 @@ def run_recipe(
     report["model"] = str(out)
     (work / "recipe.json").write_text(json.dumps(report, indent=1) + "\n")
     return report
+
+
+def trained(model: Path) -> bool:
+    """Whether a round's training finished: its model file is written after every epoch, and
+    its resumable state removed only at the end (an interrupted round resumes from it)."""
+    from phone_side.lab.training.train import state_path
+
+    return model.is_file() and not state_path(model).exists()
 
 
 # ---- command line ---------------------------------------------------------------------------

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from phone_side.car.dataset import load_dataset
 from phone_side.car.policy.load import load_policy
-from phone_side.lab.training.recipe import RECIPES, run_recipe
+from phone_side.lab.training.recipe import RECIPES, run_recipe, trained
+from phone_side.lab.training.train import state_path
 
 
 def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
@@ -34,3 +35,13 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     assert [s["step"] for s in again["steps"]] == [
         "scenes round 0", "collect round 0", "scenes round 1", "collect dagger 1",
     ]  # fmt: skip
+
+
+def test_a_round_is_trained_only_once_its_resumable_state_is_gone(tmp_path: Path) -> None:
+    model = tmp_path / "round1.pt"
+    assert not trained(model)
+    model.write_bytes(b"the first epoch's weights")
+    state_path(model).write_bytes(b"the state to resume from")
+    assert not trained(model)  # interrupted mid-round: the recipe resumes it
+    state_path(model).unlink()
+    assert trained(model)
