@@ -131,9 +131,10 @@ def run_recipe(
         return metrics
 
     def check(model: Path, scenes: list[Path]) -> int:
-        """Courses `model` drives to the goal (kept in MODEL.check.json: a rerun reads it)."""
+        """Courses `model` drives to the goal (kept in MODEL.check.json: a rerun reads it,
+        unless the model was written after it)."""
         saved = model.with_name(model.name + ".check.json")
-        if not saved.is_file():
+        if not saved.is_file() or saved.stat().st_mtime < model.stat().st_mtime:
             t0 = time.monotonic()
             results = check_policy(model, scenes, recipe.camera, recipe.hz, workers)
             failed = [f"{Path(r.scene).stem} {r.outcome} {r.detail}" for r in results if
