@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from phone_side.lab.training.check import CHECK_SCENES
+from phone_side.lab.training.check import CHECK_SCENES, check_policy, write_check_scenes
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +68,6 @@ def run_recipe(
     from phone_side.lab.sim.collect import SteeringNoise, collect
     from phone_side.lab.sim.generate import write_scenes
     from phone_side.lab.training.augment import AUGMENT_PRESETS
-    from phone_side.lab.training.check import check_policy, write_check_scenes
     from phone_side.lab.training.train import TrainConfig, train
 
     work.mkdir(parents=True, exist_ok=True)
