@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from phone_side.car.dataset import RouteWriter
+from phone_side.car.dataset import LAYOUT_CLASSES, RouteWriter
 from phone_side.car.policy.model import PolicyNet
 from phone_side.car.policy.vit import ViTConfig
 from shared import Command
@@ -25,18 +25,30 @@ def synthetic_frame(label: Command, step: int, steps: int) -> np.ndarray:
     return image
 
 
+def synthetic_layout(label: Command, step: int, steps: int) -> np.ndarray:
+    """synthetic_frame's layout: wall above row 100, floor below, the block an obstacle."""
+    layout = np.full((20, 40), LAYOUT_CLASSES.index("wall"), np.uint8)
+    layout[13:] = LAYOUT_CLASSES.index("floor")
+    x = int(160 + (label.row - 1) * 100 * step / max(steps, 1)) // 8
+    layout[6:14, x - 1 : x + 2] = LAYOUT_CLASSES.index("obstacle")
+    return layout
+
+
 def write_synthetic_dataset(
-    root: Path, routes: int = 6, frames: int = 5, geometry: bool = False
+    root: Path, routes: int = 6, frames: int = 5, geometry: bool = False, layout: bool = False
 ) -> Path:
-    """`routes` complete routes cycling LEFT, MIDDLE, RIGHT, each `frames` long; with geometry,
-    every frame records a made-up place in the scene (as the simulator's routes do)."""
+    """`routes` complete routes cycling LEFT, MIDDLE, RIGHT, each `frames` long; with geometry
+    and layout, every frame records a made-up place in the scene and what its cells show (as
+    the simulator's routes do)."""
     for i in range(routes):
         label = Command.from_row(i % 3)
         with RouteWriter(root, f"r{i:03d}", label=label, source="test", camera_profile="sim") as w:
             for t in range(frames):
                 steering = (label.row - 1) * 0.5 * (1 - t / frames)
                 place = (0.1 * (label.row - 1), -steering / 4, 4.0 - t, 0.0) if geometry else None
-                w.add(synthetic_frame(label, t, frames), 1 + t * 33_000_000, steering, 0.6, place)
+                cells = synthetic_layout(label, t, frames) if layout else None
+                image = synthetic_frame(label, t, frames)
+                w.add(image, 1 + t * 33_000_000, steering, 0.6, place, cells)
     return root
 
 

@@ -7,6 +7,7 @@ importer) and one reader for training. Layout (documented in docs/dataset.md):
     DIR/<route_id>/frames.csv    frame,t_ns,steering,throttle (one row per image, appended live)
     DIR/<route_id>/images/000000.jpg
     DIR/<route_id>/geometry.csv  optional: frame + GEOMETRY_FIELDS (the simulator's ground truth)
+    DIR/<route_id>/layout.npy    optional: (frames, *LAYOUT_HW) uint8 LAYOUT_CLASSES (the same)
 
 A route is complete only when its writer closed normally; readers skip incomplete routes and
 count them. Anything corrupt or missing raises DatasetError naming the file.
@@ -39,6 +40,11 @@ CSV_HEADER = ("frame", "t_ns", "steering", "throttle")
 # from the car. Training uses them as auxiliary targets (docs/policy.md).
 GEOMETRY_FIELDS = ("offset_m", "yaw_rad", "group_dx_m", "group_dy_m")
 GEOMETRY_HEADER = ("frame", *GEOMETRY_FIELDS)
+# What each part of the policy's input shows (a simulator knows; a car does not): one class
+# per cell of a LAYOUT_HW grid over the 320x160 input (8x8 pixels a cell). Training uses it as
+# a dense auxiliary target: the classes, unlike their colours, do not change from hall to hall.
+LAYOUT_CLASSES = ("floor", "wall", "obstacle")
+LAYOUT_HW = (20, 40)
 ROUTE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _FLUSH_EVERY_S = 1.0
 
@@ -100,6 +106,7 @@ class RouteWriter:
         self._last_t_ns: int | None = None
         self._csv_file: Any = None
         self._geometry_file: Any = None  # opened by the first add() that gives geometry
+        self._layouts: list[np.ndarray] = []  # written as layout.npy when the route closes
         self._last_flush_s = 0.0
 
     def __enter__(self) -> RouteWriter:
@@ -137,13 +144,19 @@ class RouteWriter:
         steering: float,
         throttle: float,
         geometry: tuple[float, ...] | None = None,
+        layout: np.ndarray | None = None,
     ) -> None:
         """Append one frame. image_rgb: (H, W, 3) uint8 RGB; t_ns strictly increasing.
-        geometry: GEOMETRY_FIELDS for this frame, given for every frame of a route or none."""
+        geometry: GEOMETRY_FIELDS for this frame; layout: LAYOUT_HW uint8 LAYOUT_CLASSES
+        indices; each given for every frame of a route or for none."""
         if self._csv_file is None:
             raise RuntimeError("RouteWriter.add() before open() or after close()")
         if (geometry is not None) != (self._geometry_file is not None) and self._frames:
             raise ValueError("geometry must be given for every frame of a route or for none")
+        if (layout is not None) != bool(self._layouts) and self._frames:
+            raise ValueError("layout must be given for every frame of a route or for none")
+        if layout is not None:
+            _check_layout(layout, "layout")
         if geometry is not None and (
             len(geometry) != len(GEOMETRY_FIELDS) or not all(map(math.isfinite, geometry))
         ):
@@ -169,6 +182,8 @@ class RouteWriter:
                 self._geometry_csv = csv.writer(self._geometry_file)
                 self._geometry_csv.writerow(GEOMETRY_HEADER)
             self._geometry_csv.writerow((self._frames, *(f"{v:.4f}" for v in geometry)))
+        if layout is not None:
+            self._layouts.append(layout.copy())
         self._frames += 1
         self._last_t_ns = int(t_ns)
         now_s = time.monotonic()
@@ -190,6 +205,9 @@ class RouteWriter:
         if self._geometry_file is not None:
             self._geometry_file.close()
             self._geometry_file = None
+        if self._layouts:
+            np.save(self.dir / "layout.npy", np.stack(self._layouts))
+            self._layouts = []
         self.meta["frames"] = self._frames
         self.meta["complete"] = bool(complete)
         _write_json_atomic(self.dir / "route.json", self.meta)
@@ -215,6 +233,7 @@ class Route:
     frames: list[RouteFrame]
     dir: Path
     geometry: np.ndarray | None = None  # (frames, len(GEOMETRY_FIELDS)) float32, if recorded
+    layout: np.ndarray | None = None  # (frames, *LAYOUT_HW) uint8, if recorded
 
 
 @dataclass
@@ -311,6 +330,29 @@ def _read_geometry(route_dir: Path, expected: int) -> np.ndarray | None:
     return values
 
 
+def _check_layout(layout: np.ndarray, what: str) -> None:
+    """ValueError unless `layout` is (..., *LAYOUT_HW) uint8 LAYOUT_CLASSES indices."""
+    if layout.dtype != np.uint8 or layout.shape[-2:] != LAYOUT_HW:
+        raise ValueError(f"{what} must be {LAYOUT_HW} uint8, got {layout.shape} {layout.dtype}")
+    if layout.size and int(layout.max()) >= len(LAYOUT_CLASSES):
+        raise ValueError(f"{what} holds a class >= {len(LAYOUT_CLASSES)}: {int(layout.max())}")
+
+
+def _read_layout(route_dir: Path, expected: int) -> np.ndarray | None:
+    """layout.npy as (frames, *LAYOUT_HW) uint8, or None when the route has none."""
+    path = route_dir / "layout.npy"
+    if not path.is_file():
+        return None
+    try:
+        layout: np.ndarray = np.load(path, allow_pickle=False)
+        _check_layout(layout, str(path))
+    except (ValueError, OSError, EOFError) as e:
+        raise DatasetError(f"corrupt {path}: {e}") from None
+    if layout.ndim != 3 or len(layout) != expected:
+        raise DatasetError(f"{path} has shape {layout.shape}, route.json says {expected} frames")
+    return layout
+
+
 def load_route(route_dir: str | Path) -> Route | None:
     """Read one route folder; None if it is incomplete (its writer did not close normally)."""
     route_dir = Path(route_dir)
@@ -330,6 +372,7 @@ def load_route(route_dir: str | Path) -> Route | None:
             frames=frames,
             dir=route_dir,
             geometry=_read_geometry(route_dir, len(frames)),
+            layout=_read_layout(route_dir, len(frames)),
         )
     except (KeyError, ValueError, TypeError) as e:
         raise DatasetError(f"{meta_path}: bad field {e}") from None

@@ -9,6 +9,8 @@ import pytest
 
 from phone_side.car.dataset import (
     GEOMETRY_FIELDS,
+    LAYOUT_CLASSES,
+    LAYOUT_HW,
     DatasetError,
     RouteWriter,
     load_dataset,
@@ -161,6 +163,36 @@ def test_geometry_for_every_frame_or_none(tmp_path: Path) -> None:
         w.add(image, 1, 0.0, 0.5)
         with pytest.raises(ValueError, match="every frame"):
             w.add(image, 2, 0.0, 0.5, (0.0, 0.0, 4.0, 0.0))
+
+
+def test_layout_round_trip_and_checks(tmp_path: Path) -> None:
+    write_synthetic_dataset(tmp_path / "sim", routes=2, frames=3, layout=True)
+    route = load_dataset(tmp_path / "sim").routes[1]
+    assert route.layout is not None and route.layout.shape == (3, *LAYOUT_HW)
+    assert route.layout.dtype == np.uint8 and set(np.unique(route.layout)) == {0, 1, 2}
+    assert load_dataset(tmp_path / "sim").routes[0].geometry is None  # each is optional
+    image, cells = np.zeros((16, 32, 3), np.uint8), np.zeros(LAYOUT_HW, np.uint8)
+    with RouteWriter(tmp_path, "r0", label=Command.LEFT, source="t", camera_profile="sim") as w:
+        w.add(image, 1, 0.0, 0.5, layout=cells)
+        with pytest.raises(ValueError, match="every frame"):
+            w.add(image, 2, 0.0, 0.5)
+        with pytest.raises(ValueError, match="uint8"):
+            w.add(image, 3, 0.0, 0.5, layout=np.zeros((10, 20), np.uint8))
+        with pytest.raises(ValueError, match="class"):
+            w.add(image, 4, 0.0, 0.5, layout=cells + len(LAYOUT_CLASSES))
+
+
+@pytest.mark.parametrize("damage", ["garbage", "frames", "class"])
+def test_corrupt_layout_names_the_file(tmp_path: Path, damage: str) -> None:
+    write_synthetic_dataset(tmp_path, routes=1, frames=3, layout=True)
+    path = tmp_path / "r000" / "layout.npy"
+    if damage == "garbage":
+        path.write_bytes(b"not an array")
+    else:
+        layout = np.load(path)
+        np.save(path, layout[:2] if damage == "frames" else layout + 3)
+    with pytest.raises(DatasetError, match=str(path)):
+        load_dataset(tmp_path)
 
 
 @pytest.mark.parametrize("damage", ["bad row", "short", "header"])

@@ -167,6 +167,20 @@ class Camera:
             image = self._glare(image, view)
         return self._sense(image)
 
+    def segment(self, pose: tuple[float, float, float], height: int, width: int) -> np.ndarray:
+        """(height, width) int body ids (-1: none) over what the policy sees (the profile's
+        window, or the whole frame), sampled at cell centres; no light, noise or texture."""
+        proj = self._proj if self.window is None else self._window_proj
+        _, _, _, _, ids = p.getCameraImage(
+            width,
+            height,
+            self._view(pose),
+            proj,
+            renderer=p.ER_TINY_RENDERER,
+            physicsClientId=self.client,
+        )
+        return np.asarray(ids, np.int64).reshape(height, width)
+
     def _view(self, pose: tuple[float, float, float]) -> tuple[float, ...]:
         x_m, y_m, yaw = pose
         c, s = math.cos(yaw), math.sin(yaw)

@@ -299,7 +299,9 @@ def record_route(
                     out, route_id, label=label, source="sim", camera_profile=sim.camera_rig,
                     extra=extra,
                 ))  # fmt: skip
-            writer.add(image, round(sim.t_s * 1e9), steering, throttle, sim.geometry())
+            writer.add(
+                image, round(sim.t_s * 1e9), steering, throttle, sim.geometry(), sim.layout()
+            )
             if driver is None:
                 result = sim.step(min(1.0, max(-1.0, steering + nudge())), throttle)
             else:

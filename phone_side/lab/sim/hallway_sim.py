@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from phone_side.car.dataset import LAYOUT_HW
 from phone_side.lab.sim import oracle
 from phone_side.lab.sim.bullet import p
 from phone_side.lab.sim.camera import LIGHTING, Camera, Sensor, get_rig
@@ -182,6 +183,11 @@ class HallwaySim:
     def geometry(self) -> tuple[float, float, float, float]:
         """The car's place in the scene now (`phone_side.car.dataset.GEOMETRY_FIELDS`)."""
         return oracle.geometry_at(self.groups, self.scenario.hallway, self.pose)
+
+    def layout(self) -> np.ndarray:
+        """What the policy's input shows now, a LAYOUT_CLASSES index per cell of LAYOUT_HW
+        (uint8): a dense auxiliary target (docs/dataset.md)."""
+        return self._world.classify(self._camera.segment(self.pose, *LAYOUT_HW))
 
     def frame_meta(self) -> dict[str, Any]:
         """Ground truth for a wire Frame's `meta` (msgpack-able: str, float, int only)."""

@@ -13,6 +13,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from phone_side.car.dataset import LAYOUT_CLASSES
 from phone_side.lab.sim.bullet import p
 from phone_side.lab.sim.car import CAR, CarSpec
 from phone_side.lab.sim.motion import pose_at
@@ -26,6 +29,7 @@ _WALL_THICK_M = 0.2
 _BACK_WALL_X_M = -0.6
 _BLACK = (0.08, 0.08, 0.08)
 _BASEBOARD_RGB = (0.3, 0.28, 0.27)
+_FLOOR, _WALL, _OBSTACLE = (LAYOUT_CLASSES.index(c) for c in ("floor", "wall", "obstacle"))
 
 
 @dataclass
@@ -65,6 +69,8 @@ class World:
             physicsClientId=client,
         )
         self.things: list[_Thing] = []
+        self._floor_bodies: list[int] = []  # the rest of what is drawn is a wall, or an obstacle
+        self._obstacle_bodies: list[int] = []
         for obstacle in scenario.obstacles:
             self.things.append(self._obstacle(obstacle))
         self._hallway(scenario.hallway, lighting)
@@ -73,6 +79,20 @@ class World:
         self.car_body = self._collider(shape)
         self._moving = [t for t in self.things if t.obstacle is not None and t.obstacle.motion]
         self.set_time(0.0)
+        self._classes = self._class_table()
+
+    def _class_table(self) -> np.ndarray:
+        """LAYOUT_CLASSES index by body id + 1 (a segmentation mask's -1 is what no body covers:
+        the ceiling, counted as wall)."""
+        table = np.full(p.getNumBodies(physicsClientId=self.client) + 1, _WALL, np.uint8)
+        table[np.array(self._floor_bodies, int) + 1] = _FLOOR
+        table[np.array(self._obstacle_bodies, int) + 1] = _OBSTACLE
+        return table
+
+    def classify(self, segmentation: np.ndarray) -> np.ndarray:
+        """A renderer's segmentation mask (body ids) as LAYOUT_CLASSES indices, uint8."""
+        classes: np.ndarray = self._classes[segmentation + 1]
+        return classes
 
     # ---- per step -------------------------------------------------------------------------
 
@@ -235,6 +255,7 @@ class World:
         )
         body = p.createMultiBody(0, -1, visual, physicsClientId=self.client)
         thing.parts.append(_Part(body, offset, quat))
+        self._obstacle_bodies.append(body)
 
     def _collider_mesh(self, vertices: list[Vec3]) -> int:
         shape = p.createCollisionShape(p.GEOM_MESH, vertices=vertices, physicsClientId=self.client)
@@ -253,7 +274,7 @@ class World:
             for a, b in _pieces(x0, x1):
                 r, left = section.right_y_m, section.left_y_m
                 floor = [(a, r, 0.0), (b, r, 0.0), (b, left, 0.0), (a, left, 0.0)]
-                self._quad(floor, (0.0, 0.0, 1.0), _floor_uv(floor))
+                self._quad(floor, (0.0, 0.0, 1.0), _floor_uv(floor), floor=True)
                 for y_m, facing in ((left, -1.0), (r, 1.0)):
                     normal = (0.0, facing, 0.0)
                     wall = _wall_quad(a, b, y_m, 0.0, hallway.wall_height_m, facing)
@@ -357,7 +378,7 @@ class World:
                 (x_m + 0.9, c + w, 0.002),
                 (x_m - 0.9, c + w, 0.002),
             ]
-            self._quad(patch, (0.0, 0.0, 1.0), color=(1.0, 0.98, 0.92))
+            self._quad(patch, (0.0, 0.0, 1.0), color=(1.0, 0.98, 0.92), floor=True)
 
     def _quad(
         self,
@@ -366,8 +387,10 @@ class World:
         texture: list[tuple[float, float]] | None = None,
         color: Sequence[float] = (1.0, 1.0, 1.0),
         double_sided: bool = False,
+        floor: bool = False,
     ) -> None:
-        """A flat 4-corner polygon, plain `color`, or with the floor texture at these UVs."""
+        """A flat 4-corner polygon, plain `color`, or with the floor texture at these UVs;
+        `floor`: part of the floor (else of a wall) in the layout."""
         indices = [0, 1, 2, 0, 2, 3] + ([0, 2, 1, 0, 3, 2] if double_sided else [])
         visual = p.createVisualShape(
             p.GEOM_MESH,
@@ -379,6 +402,8 @@ class World:
             physicsClientId=self.client,
         )
         body = p.createMultiBody(0, -1, visual, physicsClientId=self.client)
+        if floor:
+            self._floor_bodies.append(body)
         if texture is not None:
             p.changeVisualShape(
                 body, -1, textureUniqueId=self.floor_texture, physicsClientId=self.client

@@ -6,7 +6,7 @@ import itertools
 import json
 from pathlib import Path
 
-from phone_side.car.dataset import load_dataset
+from phone_side.car.dataset import LAYOUT_HW, load_dataset
 from phone_side.lab.sim.collect import collect, plan_routes
 from shared import Command
 
@@ -34,6 +34,7 @@ def test_collect_writes_routes_and_resumes(tmp_path: Path) -> None:
     assert left.geometry is not None and len(left.geometry) == len(left.frames)
     offset, _, ahead, _ = left.geometry.T
     assert offset.max() > 0.3 and ahead[0] > ahead[len(ahead) // 3]
+    assert left.layout is not None and left.layout.shape == (len(left.frames), *LAYOUT_HW)
 
     # an interrupted route (writer never closed) is redone; complete ones are skipped
     meta_path = out / "0001_S010_right" / "route.json"

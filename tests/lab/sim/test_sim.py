@@ -6,6 +6,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from phone_side.car.dataset import LAYOUT_CLASSES, LAYOUT_HW
 from phone_side.lab.sim.expert import Expert
 from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
 from shared import Command, Frame
@@ -61,6 +62,21 @@ def test_driving_into_the_cone_is_a_collision_with_that_cone() -> None:
         assert 2.0 < outcome.t_s < 5.0
         with pytest.raises(RuntimeError, match="episode is over"):
             sim.step(0.0, 0.5)
+
+
+@pytest.mark.parametrize("camera", ["sim", "iphone"])
+def test_layout_shows_floor_walls_and_the_cone_ahead(camera: str) -> None:
+    floor, wall, obstacle = (LAYOUT_CLASSES.index(c) for c in ("floor", "wall", "obstacle"))
+    with HallwaySim("S010", camera=camera) as sim:
+        sim.reset(seed=0)
+        for _ in range(30):  # nearer the cone, straight down the middle
+            sim.step(0.0, 0.5)
+        layout = sim.layout()
+    assert layout.shape == LAYOUT_HW and layout.dtype == np.uint8
+    assert (layout[-1] == floor).all() and (layout[0] == wall).all()  # floor below, ceiling
+    rows, cols = np.nonzero(layout == obstacle)
+    assert len(rows) >= 4 and 10 < cols.mean() < 30  # the cone, near the middle of the view
+    assert (layout[:, :3] == wall).any() and (layout[:, -3:] == wall).any()  # both side walls
 
 
 def test_driving_past_the_cone_succeeds() -> None:
