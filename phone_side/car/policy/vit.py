@@ -204,6 +204,10 @@ class ViT(nn.Module):
         self.apply(_init_weights)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.tokens(x)[:, 0]  # (B, D): the class token, as in ViT and the paper's heads
+
+    def tokens(self, x: torch.Tensor) -> torch.Tensor:
+        """Every output token (B, 1 + N, D): the class token, then the patches row by row."""
         B, _, H, W = x.shape
         if self.cfg.input_norm == "per_image":
             mean = x.mean(dim=(2, 3), keepdim=True)
@@ -219,8 +223,8 @@ class ViT(nn.Module):
             pos = resize_pos_embed(pos, self.grid_hw, grid_hw)
         cls = self.cls_token.expand(B, -1, -1)  # (B, 1, D)
         x = self.pos_drop(torch.cat([cls, tokens], dim=1) + pos)  # (B, 1 + N, D)
-        x = self.norm(self.blocks(x))
-        return x[:, 0]  # (B, D): the class token, as in ViT and the paper's heads
+        out: torch.Tensor = self.norm(self.blocks(x))
+        return out
 
 
 def _init_weights(m: nn.Module) -> None:

@@ -115,13 +115,16 @@ def augment_batch(
     cfg: AugmentConfig,
     rng: np.random.Generator,
     geometry: np.ndarray,
-) -> tuple[np.ndarray, list[Command], np.ndarray, np.ndarray]:
+    layout: np.ndarray,
+) -> tuple[np.ndarray, list[Command], np.ndarray, np.ndarray, np.ndarray]:
     """Random label-safe augmentations of a batch of training samples, one draw per sample;
-    their geometry (B, 4) is mirrored with the frames that are flipped."""
+    their geometry (B, 4) and layout (B, *LAYOUT_HW) are mirrored with the frames that are
+    flipped."""
     images_rgb, labels, steering = images_rgb.copy(), list(labels), steering.copy()
     flipped = np.flatnonzero(rng.random(len(labels)) < cfg.flip_prob)
     for i in flipped:
         images_rgb[i], labels[i], steering[i] = flip_sample(images_rgb[i], labels[i], steering[i])
-    geometry = geometry.copy()
+    geometry, layout = geometry.copy(), layout.copy()
     geometry[flipped] *= GEOMETRY_MIRROR
-    return jitter_colours(images_rgb, cfg, rng), labels, steering, geometry
+    layout[flipped] = layout[flipped, :, ::-1]
+    return jitter_colours(images_rgb, cfg, rng), labels, steering, geometry, layout

@@ -42,3 +42,23 @@ def geometry_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor
         return predicted.sum() * 0.0
     scale = torch.tensor(GEOMETRY_SCALE, dtype=predicted.dtype)
     return (((predicted[known] - target[known]) / scale) ** 2).mean()
+
+
+def layout_loss(
+    logits: torch.Tensor, layout: torch.Tensor, grid_hw: tuple[int, int]
+) -> torch.Tensor:
+    """Cross-entropy of the auxiliary layout head's per-patch logits (B, gh * gw, C) against
+    the share of each class in that patch of `layout` (B, *LAYOUT_HW) int64, over the frames
+    whose layout is known (rows of -1 where a route has none), 0 when none is."""
+    known = layout[:, 0, 0] >= 0
+    if not bool(known.any()):
+        return logits.sum() * 0.0
+    share = layout_shares(layout[known], logits.shape[-1], grid_hw)
+    return -(share * F.log_softmax(logits[known], dim=-1)).sum(-1).mean()
+
+
+def layout_shares(layout: torch.Tensor, classes: int, grid_hw: tuple[int, int]) -> torch.Tensor:
+    """(B, gh * gw, classes): each class's share of the layout cells under each patch of the
+    backbone's grid, the patches in its token order (row by row)."""
+    one_hot = F.one_hot(layout, classes).permute(0, 3, 1, 2).float()  # (B, C, H, W)
+    return F.adaptive_avg_pool2d(one_hot, grid_hw).flatten(2).transpose(1, 2)

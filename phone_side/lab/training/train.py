@@ -24,6 +24,8 @@ from tqdm import tqdm
 from phone_side.car.camera_profiles import CameraProfile, get_profile
 from phone_side.car.dataset import (
     GEOMETRY_FIELDS,
+    LAYOUT_CLASSES,
+    LAYOUT_HW,
     Dataset,
     DatasetError,
     Route,
@@ -34,7 +36,7 @@ from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint, save_c
 from phone_side.car.policy.model import PolicyNet, to_input
 from phone_side.car.policy.vit import INPUT_NORMS, SIZES
 from phone_side.lab.training.augment import AugmentConfig, augment_batch
-from phone_side.lab.training.loss import geometry_loss, policy_loss
+from phone_side.lab.training.loss import geometry_loss, layout_loss, layout_shares, policy_loss
 from phone_side.lab.training.pretrained import (
     PIXEL_STATS,
     detect_format,
@@ -44,6 +46,7 @@ from phone_side.lab.training.pretrained import (
 from shared import Command
 
 log = logging.getLogger(__name__)
+UNKNOWN_LAYOUT = 255  # Samples.layout of a frame whose route recorded none
 
 
 @dataclass(frozen=True)
@@ -64,6 +67,9 @@ class TrainConfig:
     # weight of the auxiliary geometry head's error (routes that record geometry: simulator);
     # 0 trains the paper's loss alone (docs/policy.md, geometry as an auxiliary target)
     geometry_weight: float = 0.1
+    # weight of the auxiliary layout head's error (routes that record a layout: simulator);
+    # 0 turns it off (docs/policy.md, the layout as an auxiliary target)
+    layout_weight: float = 0.0
     val_frac: float = 0.15  # of each label's routes held out
     frame_stride: int = 1  # use every n-th frame of each route
     seed: int = 0
@@ -78,8 +84,11 @@ class TrainConfig:
             raise ValueError("epochs, batch_size and frame_stride must be >= 1")
         if not 0.0 <= self.val_frac < 1.0:
             raise ValueError(f"val_frac must be in [0, 1), got {self.val_frac}")
-        if self.k < 0 or self.geometry_weight < 0:
-            raise ValueError(f"k and geometry_weight must be >= 0: {self.k} {self.geometry_weight}")
+        if min(self.k, self.geometry_weight, self.layout_weight) < 0:
+            raise ValueError(
+                f"k, geometry_weight and layout_weight must be >= 0: "
+                f"{self.k} {self.geometry_weight} {self.layout_weight}"
+            )
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
         if self.keep not in ("best", "last"):
@@ -129,6 +138,7 @@ class Samples:
     steering: np.ndarray  # (N,) float32
     throttle: np.ndarray  # (N,) float32
     geometry: np.ndarray  # (N, 4) float32, GEOMETRY_FIELDS; NaN rows where a route has none
+    layout: np.ndarray  # (N, *LAYOUT_HW) uint8 LAYOUT_CLASSES; UNKNOWN_LAYOUT where none
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -144,62 +154,99 @@ def load_samples(routes: list[Route], profile: CameraProfile, stride: int, desc:
         (r.geometry if r.geometry is not None else unknown.repeat(len(r.frames), 0))[::stride]
         for r in routes
     ]
+    no_layout = np.full((1, *LAYOUT_HW), UNKNOWN_LAYOUT, np.uint8)
+    layout = [
+        (r.layout if r.layout is not None else no_layout.repeat(len(r.frames), 0))[::stride]
+        for r in routes
+    ]
     return Samples(
         images=images,
         labels=np.array([c.row for c, _ in frames], np.int64),
         steering=np.array([f.steering for _, f in frames], np.float32),
         throttle=np.array([f.throttle for _, f in frames], np.float32),
         geometry=np.concatenate(geometry) if geometry else unknown[:0],
+        layout=np.concatenate(layout) if layout else no_layout[:0],
     )
 
 
 def make_batch(
     s: Samples, idx: np.ndarray, aug: AugmentConfig | None, rng: np.random.Generator
 ) -> tuple[torch.Tensor, ...]:
-    """(x (B, 3, H, W) float, label (B,), steering (B,), throttle (B,), geometry (B, 4));
-    augmented if aug."""
+    """(x (B, 3, H, W) float, label (B,), steering (B,), throttle (B,), geometry (B, 4),
+    layout (B, *LAYOUT_HW) int64, -1 where unknown); augmented if aug."""
     images, labels, steering = s.images[idx], s.labels[idx], s.steering[idx]
-    geometry = s.geometry[idx]
+    geometry, layout = s.geometry[idx], s.layout[idx]
     if aug is not None:
         commands = [Command.from_row(int(row)) for row in labels]
-        images, commands, steering, geometry = augment_batch(
-            images, commands, steering, aug, rng, geometry
+        images, commands, steering, geometry, layout = augment_batch(
+            images, commands, steering, aug, rng, geometry, layout
         )
         labels = np.array([c.row for c in commands], np.int64)
+    layout_t = torch.from_numpy(layout.astype(np.int64))
+    layout_t[layout_t == UNKNOWN_LAYOUT] = -1
     return (
         to_input(torch.from_numpy(images)),
         torch.from_numpy(labels),
         torch.from_numpy(steering),
         torch.from_numpy(s.throttle[idx]),
         torch.from_numpy(geometry),
+        layout_t,
     )
 
 
-def geometry_head(net: PolicyNet) -> torch.nn.Linear:
-    """The auxiliary head, trained beside the paper's two: the car's place in the scene
-    (GEOMETRY_FIELDS) from the same class-token feature. It teaches the backbone the geometry
-    the actions depend on; the car never runs it, so checkpoints do not keep it."""
-    return torch.nn.Linear(net.cfg.dim, len(GEOMETRY_FIELDS))
+class AuxHeads(torch.nn.Module):
+    """The auxiliary heads, trained beside the paper's two: the car's place in the scene
+    (GEOMETRY_FIELDS) from the class token, and what each patch shows (LAYOUT_CLASSES) from
+    that patch's own token. They teach the backbone what the actions depend on, in terms no
+    colour or light changes; the car never runs them, so checkpoints do not keep them."""
+
+    def __init__(self, net: PolicyNet, cfg: TrainConfig) -> None:
+        super().__init__()
+        self.cfg, self.grid_hw = cfg, net.backbone.grid_hw
+        dim = net.cfg.dim
+        self.geometry = torch.nn.Linear(dim, len(GEOMETRY_FIELDS)) if cfg.geometry_weight else None
+        self.layout = torch.nn.Linear(dim, len(LAYOUT_CLASSES)) if cfg.layout_weight else None
+
+    def loss(
+        self, tokens: torch.Tensor, geometry: torch.Tensor, layout: torch.Tensor
+    ) -> torch.Tensor:
+        """Their weighted errors for the backbone's tokens (B, 1 + N, D)."""
+        total = tokens.new_zeros(())
+        if self.geometry is not None:
+            error = geometry_loss(self.geometry(tokens[:, 0]), geometry)
+            total = total + self.cfg.geometry_weight * error
+        if self.layout is not None:
+            error = layout_loss(self.layout(tokens[:, 1:]), layout, self.grid_hw)
+            total = total + self.cfg.layout_weight * error
+        return total
 
 
 @torch.inference_mode()
 def evaluate(
-    net: PolicyNet, s: Samples, k: float, batch_size: int, geo: torch.nn.Linear | None = None
+    net: PolicyNet, s: Samples, k: float, batch_size: int, aux: AuxHeads | None = None
 ) -> dict[str, float]:
     """Offline metrics: the loss, class accuracy, action MSE of each class's own row of V, and
-    with `geo` the share of each geometry field's variance it explains (R^2)."""
+    with `aux` the share of each geometry field's variance its head explains (R^2) and the
+    share of patches whose main layout class its head names."""
     net.train(False)
     sums: dict[str, float] = {"loss": 0.0, "correct": 0.0}
     predicted = []
+    layout_hits = layout_patches = 0
     per_class = np.zeros((3, 3))  # rows: class; cols: count, steer sq err, throttle sq err
     rng = np.random.default_rng(0)
     for start in range(0, len(s), batch_size):
         idx = np.arange(start, min(start + batch_size, len(s)))
-        x, label, steering, throttle, _ = make_batch(s, idx, None, rng)
-        feat = net.backbone(x)
-        V, logits = net.heads(feat)
-        if geo is not None:
-            predicted.append(geo(feat).numpy())
+        x, label, steering, throttle, _, layout = make_batch(s, idx, None, rng)
+        tokens = net.backbone.tokens(x)
+        V, logits = net.heads(tokens[:, 0])
+        if aux is not None and aux.geometry is not None:
+            predicted.append(aux.geometry(tokens[:, 0]).numpy())
+        known = layout[:, 0, 0] >= 0
+        if aux is not None and aux.layout is not None and bool(known.any()):
+            share = layout_shares(layout[known], len(LAYOUT_CLASSES), aux.grid_hw)
+            guess = aux.layout(tokens[known, 1:]).argmax(-1)
+            layout_hits += int((guess == share.argmax(-1)).sum())
+            layout_patches += guess.numel()
         loss, _ = policy_loss(V, logits, label, steering, throttle, k)
         sums["loss"] += float(loss) * len(idx)
         sums["correct"] += float((logits.argmax(-1) == label).sum())
@@ -224,6 +271,8 @@ def evaluate(
         r2 = 1 - ((pred - target) ** 2).mean(0) / np.maximum(target.var(0), 1e-9)
         fields = zip(GEOMETRY_FIELDS, r2, strict=True)
         metrics.update({f"geometry_r2_{name}": float(v) for name, v in fields})
+    if layout_patches:
+        metrics["layout_acc"] = layout_hits / layout_patches
     return metrics
 
 
@@ -306,8 +355,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
 
     torch.manual_seed(cfg.seed)  # the initial weights too: a rerun makes the same network
     net = build_net(cfg)
-    geo = geometry_head(net) if cfg.geometry_weight > 0 else None
-    params = [*net.parameters(), *(geo.parameters() if geo is not None else ())]
+    aux = AuxHeads(net, cfg)
+    params = [*net.parameters(), *aux.parameters()]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(train_s) / cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(
@@ -317,8 +366,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     train_time_s = 0.0
     if state is not None:
         net.load_state_dict(state["model"])
-        if geo is not None:
-            geo.load_state_dict(state["geometry_head"])
+        aux.load_state_dict(state["aux_heads"])
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
         start_epoch, best_loss = state["epoch"], state["best_loss"]
@@ -343,12 +391,13 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
         for step in bar:
             idx = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
-            x, label, steering, throttle, geometry = make_batch(train_s, idx, cfg.augment, rng)
-            feat = net.backbone(x)
-            V, logits = net.heads(feat)
+            x, label, steering, throttle, geometry, layout = make_batch(
+                train_s, idx, cfg.augment, rng
+            )
+            tokens = net.backbone.tokens(x)
+            V, logits = net.heads(tokens[:, 0])
             loss, parts = policy_loss(V, logits, label, steering, throttle, cfg.k)
-            if geo is not None:
-                loss = loss + cfg.geometry_weight * geometry_loss(geo(feat), geometry)
+            loss = loss + aux.loss(tokens, geometry, layout)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -358,7 +407,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         epoch_s = time.monotonic() - t0
         train_time_s += epoch_s
         throughput = len(train_s) / epoch_s
-        metrics = evaluate(net, val_s if len(val_s) else train_s, cfg.k, 64, geo)
+        metrics = evaluate(net, val_s if len(val_s) else train_s, cfg.k, 64, aux)
         metrics.update(epoch=epoch + 1, train_samples_per_s=throughput)
         log.info(
             "epoch %d: %s", epoch + 1, json.dumps({k: round(v, 5) for k, v in metrics.items()})
@@ -372,7 +421,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
                 "config": cfg.to_dict(),
                 "epoch": epoch + 1,
                 "model": net.state_dict(),
-                **({"geometry_head": geo.state_dict()} if geo is not None else {}),
+                "aux_heads": aux.state_dict(),
                 "optimizer": opt.state_dict(),
                 "scheduler": sched.state_dict(),
                 "best_loss": best_loss,

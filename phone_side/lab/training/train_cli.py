@@ -32,6 +32,13 @@ def register(subparsers: Any) -> None:
         help="weight of the auxiliary geometry head (routes from the simulator record the car's "
         "place in the scene; others train without it); 0: the paper's loss alone",
     )
+    p.add_argument(
+        "--layout-weight",
+        type=float,
+        default=0.0,
+        help="weight of the auxiliary layout head (routes from the simulator record what each "
+        "part of the frame shows: floor, wall, obstacle); 0: off",
+    )
     p.add_argument("--val-frac", type=float, default=0.15, help="routes held out per label")
     p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame")
     p.add_argument("--seed", type=int, default=0)
@@ -76,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
             lr=args.lr,
             k=args.k,
             geometry_weight=args.geometry_weight,
+            layout_weight=args.layout_weight,
             val_frac=args.val_frac,
             frame_stride=args.frame_stride,
             seed=args.seed,

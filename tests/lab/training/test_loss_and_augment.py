@@ -13,7 +13,7 @@ from phone_side.lab.training.augment import (
     flip_sample,
     jitter_colours,
 )
-from phone_side.lab.training.loss import geometry_loss, policy_loss
+from phone_side.lab.training.loss import geometry_loss, layout_loss, layout_shares, policy_loss
 from shared import Command
 
 
@@ -76,6 +76,31 @@ def test_geometry_loss_skips_unknown_rows() -> None:
     assert float(geometry_loss(predicted, target[1:].repeat(2, 1))) == 0.0
 
 
+def test_layout_shares_follow_the_token_order() -> None:
+    layout = torch.zeros(1, 4, 8, dtype=torch.int64)  # floor, with ...
+    layout[0, :2, 6:] = 2  # ... an obstacle filling the top right patch of a 2x4 grid
+    layout[0, 2:, 0] = 1  # ... and half the bottom left one wall
+    share = layout_shares(layout, 3, (2, 4))
+    assert share.shape == (1, 8, 3) and torch.allclose(share.sum(-1), torch.ones(1, 8))
+    assert share[0, 3].tolist() == [0.0, 0.0, 1.0]  # row 0, column 3
+    assert share[0, 4].tolist() == [0.5, 0.5, 0.0]  # row 1, column 0
+    assert share[0, 0].tolist() == [1.0, 0.0, 0.0]
+
+
+def test_layout_loss_skips_unknown_frames() -> None:
+    layout = torch.zeros(2, 4, 8, dtype=torch.int64)
+    layout[1] = -1  # a car's route: no layout
+    logits = torch.zeros(2, 8, 3, requires_grad=True)
+    loss = layout_loss(logits, layout, (2, 4))
+    assert math.isclose(loss.item(), math.log(3), rel_tol=1e-6)  # uniform guesses, known frame
+    loss.backward()
+    assert logits.grad is not None and not logits.grad[1].any() and logits.grad[0].any()
+    confident = torch.zeros(1, 8, 3)
+    confident[..., 0] = 20.0  # sure of floor everywhere, and right
+    assert layout_loss(confident, layout[:1], (2, 4)).item() < 1e-6
+    assert float(layout_loss(logits, layout[1:].repeat(2, 1, 1), (2, 4))) == 0.0
+
+
 def test_augment_flip_always_and_never() -> None:
     image = np.zeros((8, 16, 3), np.uint8)
     image[:, :4] = 255  # bright on the left
@@ -85,17 +110,20 @@ def test_augment_flip_always_and_never() -> None:
     labels = [Command.LEFT, Command.MIDDLE]
     # offset, heading, distance ahead, group across: a mirror keeps only the distance
     geometry = np.array([[0.3, 0.1, 2.0, -0.4], [-0.2, 0.0, 4.0, 0.0]], np.float32)
-    out, flipped, s, g = augment_batch(
-        batch, labels, steering, AugmentConfig(flip_prob=1.0, **no_jitter), rng, geometry
+    layout = np.zeros((2, 4, 8), np.uint8)
+    layout[:, :, :2] = 2  # an obstacle on the left
+    out, flipped, s, g, lay = augment_batch(
+        batch, labels, steering, AugmentConfig(flip_prob=1.0, **no_jitter), rng, geometry, layout
     )
     assert flipped == [Command.RIGHT, Command.MIDDLE] and np.allclose(s, [0.4, -0.2])
     assert out[:, :, -4:].min() == 255 and out[:, :, :4].max() == 0
     assert np.allclose(g, [[-0.3, -0.1, 2.0, 0.4], [0.2, 0.0, 4.0, 0.0]])
-    out, kept, s, g = augment_batch(
-        batch, labels, steering, AugmentConfig(flip_prob=0.0, **no_jitter), rng, geometry
+    assert lay[:, :, -2:].min() == 2 and lay[:, :, :-2].max() == 0
+    out, kept, s, g, lay = augment_batch(
+        batch, labels, steering, AugmentConfig(flip_prob=0.0, **no_jitter), rng, geometry, layout
     )
     assert kept == labels and np.allclose(s, steering) and np.array_equal(out, batch)
-    assert np.array_equal(g, geometry)
+    assert np.array_equal(g, geometry) and np.array_equal(lay, layout)
     assert batch[:, :, :4].min() == 255  # the caller's arrays are left alone
     assert geometry[0, 0] == np.float32(0.3)
 

@@ -67,6 +67,19 @@ def test_geometry_head_trains_where_routes_record_geometry(tmp_path: Path) -> No
     assert not any(k.startswith("geometry_r2") for k in train(_cfg(car, tmp_path / "c.pt")))
 
 
+def test_layout_head_trains_where_routes_record_a_layout(tmp_path: Path) -> None:
+    sim = write_synthetic_dataset(tmp_path / "sim", routes=9, frames=4, layout=True)
+    metrics = train(_cfg(sim, tmp_path / "l.pt", layout_weight=1.0, geometry_weight=0.0))
+    assert 0.0 <= metrics["layout_acc"] <= 1.0
+    assert not any(k.startswith("geometry_r2") for k in metrics)
+    assert not any(k.startswith("layout") for k in load_checkpoint(tmp_path / "l.pt").state_dict)
+    assert "layout_acc" not in train(_cfg(sim, tmp_path / "off.pt", layout_weight=0.0))
+    car = write_synthetic_dataset(tmp_path / "car", routes=9, frames=4)  # none recorded
+    assert "layout_acc" not in train(_cfg(car, tmp_path / "c.pt", layout_weight=1.0))
+    with pytest.raises(ValueError, match="layout_weight"):
+        _cfg(sim, tmp_path / "x.pt", layout_weight=-1.0)
+
+
 def test_resume_after_interruption(
     dataset_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
