@@ -46,12 +46,15 @@ class Family:
     lighting: str | None = None  # None: drawn
     both_sides_free: bool = False  # the paper's training scenes: LEFT and RIGHT both pass
     mirrored: bool = False
+    emptied: bool = False  # the `single` scene of the same seed with its group taken away
 
 
 FAMILIES: dict[str, Family] = {
     "single": Family("one group ahead, both sides free (LEFT / RIGHT routes)", (1, 1),
                      both_sides_free=True),
     "empty": Family("no blocking group: things along the walls only (MIDDLE routes)", (0, 0)),
+    "emptied": Family("the `single` scene of the same seed without its group (MIDDLE routes in "
+                      "the same hall)", (0, 0), emptied=True),
     "one": Family("a course with one blocking group", (1, 1)),
     "two": Family("a course with two blocking groups", (2, 2)),
     "three": Family("a course with three blocking groups", (3, 3)),
@@ -82,6 +85,11 @@ def generate(family: str, split: str, seed: int, check: bool = True) -> dict[str
 
     fam = FAMILIES[family]
     name = f"{split}-{family}-{seed:03d}"
+    if fam.emptied:
+        doc = without_blocking(generate("single", split, seed, check))
+        doc["name"] = name
+        doc["description"] = f"generated: {fam.description} ({split} split, seed {seed})"
+        return doc
     for attempt in range(_MAX_TRIES):
         base = "two" if fam.mirrored else family
         rng = np.random.default_rng([_SPLIT_ROOT[split], _stable(base), seed, attempt])
@@ -123,6 +131,21 @@ def mirror(doc: dict[str, Any]) -> dict[str, Any]:
     doc["start"]["yaw_deg"] = -doc["start"].get("yaw_deg", 0.0)
     for o in doc.get("obstacles", []):
         o["y_m"], o["yaw_deg"] = -o["y_m"], -o.get("yaw_deg", 0.0)
+    return doc
+
+
+def without_blocking(doc: dict[str, Any]) -> dict[str, Any]:
+    """The same scene with every obstacle of a blocking group taken away: the hall, its light,
+    camera and the things along its walls stay, so only the obstacles tell the two apart."""
+    from phone_side.lab.sim.oracle import obstacle_groups
+
+    scenario = parse_scenario(doc, source=doc["name"], default_name=doc["name"])
+    blocking = {m.name for g in obstacle_groups(scenario) if g.blocking for m in g.members}
+    doc = json.loads(json.dumps(doc))
+    doc["obstacles"] = [
+        o for o, parsed in zip(doc["obstacles"], scenario.obstacles, strict=True)
+        if parsed.name not in blocking
+    ]  # fmt: skip
     return doc
 
 

@@ -74,6 +74,17 @@ def test_mirror_swaps_the_decisions() -> None:
     assert mirrored_sides == [s.mirrored() for s in sides]
 
 
+def test_emptied_is_the_single_scene_without_its_group() -> None:
+    single, emptied = gen.generate("single", "train", 2), gen.generate("emptied", "train", 2)
+    assert emptied["name"] == "train-emptied-002"
+    for key in ("hallway", "lighting", "camera", "start", "goal_x_m"):
+        assert emptied[key] == single[key]
+    kept = parse_scenario(emptied, source="e", default_name="e")
+    assert not [g for g in obstacle_groups(kept) if g.blocking]
+    assert all(o in single["obstacles"] for o in emptied["obstacles"])  # the wall things stay
+    assert len(emptied["obstacles"]) < len(single["obstacles"])
+
+
 def test_cli_writes_scenario_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     args = ["sim", "generate", "--family", "one", "--split", "test", "--seeds", "2-3"]
     assert main([*args, "--out", str(tmp_path)]) == 0
