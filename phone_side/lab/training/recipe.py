@@ -1,15 +1,15 @@
 """`codriver-car recipe`: the whole making of a shipped policy, from generated scenes to a model.
 
-The `generalist` recipe (before its geometry head, it made the shipped generalist.pt) keeps
-the paper's protocol and randomizes everything else: one group ahead with both sides free
-gives a LEFT and a RIGHT route, an empty hall a MIDDLE route, every scene drawn fresh by the
-generator (train split), seen through the phone camera's full frame and the car's `iphone`
-crop. Then DAgger: the trained policy drives new scenes told each route's side, the expert
-labels the states it visits, and training goes on from its weights on all the data. Last, every
-round's model drives the same train-split courses (check.py) and the one that drives the most
-of them ships: the rounds' models spread widely, and offline loss does not say which drives
-best. Every step is skipped when its output is already complete, so an interrupted run
-continues where it stopped.
+The `generalist` recipe keeps the paper's protocol and randomizes everything else: one group
+ahead with both sides free gives a LEFT and a RIGHT route, the same hall without the group a
+MIDDLE route (so the hall's looks say nothing about the route type: only the obstacle does),
+every scene drawn fresh by the generator (train split), seen through the phone camera's full
+frame and the car's `iphone` crop. Then DAgger: the trained policy drives new scenes told each
+route's side, the expert labels the states it visits, and training goes on from its weights on
+all the data. Last, every round's model drives the same train-split courses (check.py) and
+the one that drives the most of them ships: the rounds' models spread widely, and offline loss
+does not say which drives best. Every step is skipped when its output is already complete, so
+an interrupted run continues where it stopped.
 """
 
 from __future__ import annotations
@@ -31,7 +31,10 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Recipe:
     description: str
-    scenes: int = 20  # `single` scenes (a LEFT and a RIGHT route each) and `empty` ones (MIDDLE)
+    scenes: int = 20  # `single` scenes (a LEFT and a RIGHT route each) and as many for MIDDLE
+    # the MIDDLE routes' scenes: `emptied`, each `single` scene without its group, or `empty`,
+    # halls of their own (as the shipped generalist.pt was made)
+    middle: str = "emptied"
     dagger_rounds: int = 2
     dagger_scenes: int = 16  # fresh scenes of each family per round
     epochs: int = 8
@@ -42,6 +45,7 @@ class Recipe:
     augment: str = "strong"
     input_norm: str = "per_image"
     geometry_weight: float = 0.1  # the auxiliary geometry head (docs/policy.md)
+    layout_weight: float = 0.0  # the auxiliary layout head (docs/policy.md)
     lr: float = 1e-3
     dagger_lr: float = 5e-4
     batch_size: int = 32
@@ -84,7 +88,7 @@ def run_recipe(
         t0 = time.monotonic()
         folder = work / "scenes"
         paths = write_scenes(folder, "single", "train", seeds)
-        paths += write_scenes(folder, "empty", "train", seeds)
+        paths += write_scenes(folder, recipe.middle, "train", seeds)
         step(f"scenes {tag}", t0, scenes=len(paths))
         return [str(p) for p in paths]
 
@@ -93,7 +97,7 @@ def run_recipe(
         summary = collect(
             routes_dir,
             scenario_paths,
-            routes=len(scenario_paths) * 3 // 2,  # single: LEFT + RIGHT, empty: MIDDLE
+            routes=len(scenario_paths) * 3 // 2,  # single: LEFT + RIGHT, the other: MIDDLE
             seed=recipe.seed,
             control_hz=recipe.hz,
             noise=SteeringNoise(),
@@ -122,6 +126,7 @@ def run_recipe(
                 augment=AUGMENT_PRESETS[recipe.augment],
                 input_norm=recipe.input_norm,
                 geometry_weight=recipe.geometry_weight,
+                layout_weight=recipe.layout_weight,
                 **kwargs,
             ),
             resume=True,

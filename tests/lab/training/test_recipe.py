@@ -21,6 +21,12 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
         "scenes round 1", "collect dagger 1", "train round 1", "check round0", "check round1",
     ]  # fmt: skip
     routes = load_dataset(tmp_path / "work" / "routes").routes
+    # the MIDDLE route drives the LEFT and RIGHT routes' hall without its group
+    scenes = {r.label.value: r.extra["scenario"] for r in routes if r.extra["driver"] == "expert"}
+    assert scenes == {
+        "LEFT": "train-single-000", "RIGHT": "train-single-000", "MIDDLE": "train-emptied-000"
+    }  # fmt: skip
+    assert all(r.layout is not None for r in routes)  # the simulator records what cells show
     drivers = {r.id: r.extra["driver"] for r in routes}
     assert sorted(drivers.values()) == ["expert"] * 3 + ["policy"] * 3
     assert all(i.startswith("dagger1_") for i, d in drivers.items() if d == "policy")
