@@ -150,23 +150,27 @@ def load_samples(routes: list[Route], profile: CameraProfile, stride: int, desc:
     for i, (_, f) in enumerate(tqdm(frames, desc=f"loading {desc}", unit="img", leave=False)):
         images[i] = profile.apply(read_image_rgb(f.image_path))
     unknown = np.full((1, len(GEOMETRY_FIELDS)), np.nan, np.float32)
-    geometry = [
-        (r.geometry if r.geometry is not None else unknown.repeat(len(r.frames), 0))[::stride]
-        for r in routes
-    ]
     no_layout = np.full((1, *LAYOUT_HW), UNKNOWN_LAYOUT, np.uint8)
-    layout = [
-        (r.layout if r.layout is not None else no_layout.repeat(len(r.frames), 0))[::stride]
-        for r in routes
-    ]
     return Samples(
         images=images,
         labels=np.array([c.row for c, _ in frames], np.int64),
         steering=np.array([f.steering for _, f in frames], np.float32),
         throttle=np.array([f.throttle for _, f in frames], np.float32),
-        geometry=np.concatenate(geometry) if geometry else unknown[:0],
-        layout=np.concatenate(layout) if layout else no_layout[:0],
+        geometry=_per_frame([r.geometry for r in routes], routes, unknown, stride),
+        layout=_per_frame([r.layout for r in routes], routes, no_layout, stride),
     )
+
+
+def _per_frame(
+    arrays: list[np.ndarray | None], routes: list[Route], missing: np.ndarray, stride: int
+) -> np.ndarray:
+    """Each route's per-frame ground truth (rows of `missing` where it recorded none), every
+    stride-th frame, in the order of the routes' frames."""
+    parts = [
+        (a if a is not None else missing.repeat(len(r.frames), 0))[::stride]
+        for a, r in zip(arrays, routes, strict=True)
+    ]
+    return np.concatenate(parts) if parts else missing[:0]
 
 
 def make_batch(
