@@ -3,6 +3,14 @@
 - V: per-class action values, (3, 2): rows LEFT, MIDDLE, RIGHT (`Command.row`), columns
   steering (tanh, in [-1, 1]) and throttle (sigmoid, in [0, 1]).
 - class logits, (3,): p = softmax(logits) is the policy's own guess of the route type.
+
+The heads read what `ViTConfig.decide_from` names. "token": the class token, as in the paper.
+"layout": what the network sees in each patch, each LAYOUT_CLASSES share (floor, wall,
+obstacle), through a small MLP. The layout is learnt from the simulator's ground truth
+(training's layout loss) and passed to the heads detached, so the decision is a function of
+where things are and nothing of how they look: new colours, kinds and light change the
+layout head's inputs, never the decision's. Trained that way, the heads drive every course of
+the recipe's check from the simulator's true layout (docs/policy.md).
 """
 
 from __future__ import annotations
@@ -10,10 +18,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from phone_side.car.dataset import LAYOUT_CLASSES
 from phone_side.car.policy.vit import ViT, ViTConfig
 
 NUM_CLASSES = 3  # LEFT, MIDDLE, RIGHT
 NUM_ACTIONS = 2  # steering, throttle
+LAYOUT_HIDDEN = 256  # width of the MLP between the layout and the heads
 
 
 class PolicyNet(nn.Module):
@@ -21,22 +31,48 @@ class PolicyNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.backbone = ViT(cfg)
-        self.action_head = nn.Linear(cfg.dim, NUM_CLASSES * NUM_ACTIONS)
-        self.class_head = nn.Linear(cfg.dim, NUM_CLASSES)
+        width = cfg.dim
+        self.layout_head: nn.Linear | None = None
+        self.trunk: nn.Module = nn.Identity()
+        if cfg.decide_from == "layout":
+            gh, gw = cfg.grid_hw
+            self.layout_head = nn.Linear(cfg.dim, len(LAYOUT_CLASSES))
+            self.trunk = nn.Sequential(
+                nn.Linear(gh * gw * len(LAYOUT_CLASSES), LAYOUT_HIDDEN),
+                nn.GELU(),
+                nn.Linear(LAYOUT_HIDDEN, LAYOUT_HIDDEN),
+                nn.GELU(),
+            )
+            width = LAYOUT_HIDDEN
+        self.action_head = nn.Linear(width, NUM_CLASSES * NUM_ACTIONS)
+        self.class_head = nn.Linear(width, NUM_CLASSES)
         for head in (self.action_head, self.class_head):
             nn.init.zeros_(head.weight)  # start at V = (0, 0.5), p uniform: a calm first drive
             nn.init.zeros_(head.bias)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (B, 3, H, W) float in [0, 1] -> V (B, 3, 2) bounded, class logits (B, 3)."""
-        return self.heads(self.backbone(x))
+        V, logits, _ = self.decide(self.backbone.tokens(x))
+        return V, logits
 
-    def heads(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The class-token feature (B, D) -> V and class logits (training reads the feature for
-        its auxiliary head)."""
+    def decide(
+        self, tokens: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """The backbone's tokens (B, 1 + N, D) -> V, class logits and, deciding from the layout,
+        its per-patch logits (B, N, LAYOUT_CLASSES) (training scores them; None otherwise)."""
+        layout_logits = None
+        if self.layout_head is None:
+            feat = tokens[:, 0]
+        else:
+            if tokens.shape[1] - 1 != self.cfg.grid_hw[0] * self.cfg.grid_hw[1]:
+                raise ValueError(
+                    f"a policy deciding from the layout takes {self.cfg.image_hw} (HxW) inputs"
+                )
+            layout_logits = self.layout_head(tokens[:, 1:])
+            feat = self.trunk(torch.softmax(layout_logits, dim=-1).detach().flatten(1))
         raw = self.action_head(feat).view(-1, NUM_CLASSES, NUM_ACTIONS)  # (B, 3, 2)
         V = torch.stack([torch.tanh(raw[..., 0]), torch.sigmoid(raw[..., 1])], dim=-1)
-        return V, self.class_head(feat)
+        return V, self.class_head(feat), layout_logits
 
 
 class ExportedPolicy(nn.Module):

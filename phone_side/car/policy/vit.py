@@ -24,12 +24,14 @@ from torch import nn
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 INPUT_NORMS = ("fixed", "per_image")
+DECIDE_FROM = ("token", "layout")
 
 
 @dataclass(frozen=True)
 class ViTConfig:
-    """Backbone shape. image_hw is the network's input; the position embedding is laid out
-    for the grid of image_hw / downsample in patches."""
+    """Backbone shape (and which of its outputs the policy decides from). image_hw is the
+    network's input; the position embedding is laid out for the grid of image_hw / downsample
+    in patches."""
 
     dim: int = 128
     depth: int = 4
@@ -45,10 +47,15 @@ class ViTConfig:
     # like normal light to the network)
     input_norm: str = "fixed"
     downsample: int = 1  # average n x n input pixels before the patches
+    # what the policy's heads read (model.PolicyNet): "token", the class token (the paper's);
+    # "layout", the layout the network sees in every patch (floor / wall / obstacle)
+    decide_from: str = "token"
 
     def __post_init__(self) -> None:
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
+        if self.decide_from not in DECIDE_FROM:
+            raise ValueError(f"decide_from must be one of {DECIDE_FROM}, got {self.decide_from!r}")
         if self.dim % self.heads:
             raise ValueError(f"dim {self.dim} must be divisible by heads {self.heads}")
         if self.downsample < 1:

@@ -45,7 +45,8 @@ class Recipe:
     augment: str = "strong"
     input_norm: str = "per_image"
     geometry_weight: float = 0.1  # the auxiliary geometry head (docs/policy.md)
-    layout_weight: float = 0.0  # the auxiliary layout head (docs/policy.md)
+    layout_weight: float = 1.0  # the layout head (docs/policy.md)
+    decide_from: str = "layout"  # the heads read the layout, not the class token
     lr: float = 1e-3
     dagger_lr: float = 5e-4
     batch_size: int = 32
@@ -127,6 +128,7 @@ def run_recipe(
                 input_norm=recipe.input_norm,
                 geometry_weight=recipe.geometry_weight,
                 layout_weight=recipe.layout_weight,
+                decide_from=recipe.decide_from,
                 **kwargs,
             ),
             resume=True,

@@ -34,7 +34,7 @@ from phone_side.car.dataset import (
 )
 from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from phone_side.car.policy.model import PolicyNet, to_input
-from phone_side.car.policy.vit import INPUT_NORMS, SIZES
+from phone_side.car.policy.vit import DECIDE_FROM, INPUT_NORMS, SIZES
 from phone_side.lab.training.augment import AugmentConfig, augment_batch
 from phone_side.lab.training.loss import geometry_loss, layout_loss, layout_shares, policy_loss
 from phone_side.lab.training.pretrained import (
@@ -57,6 +57,7 @@ class TrainConfig:
     pretrained: str | None = None  # local torchvision/timm ViT state dict for the backbone
     init: str | None = None  # a policy checkpoint to start from (a DAgger round's last model)
     input_norm: str = "fixed"  # vit.ViTConfig.input_norm
+    decide_from: str = "token"  # vit.ViTConfig.decide_from; "layout" needs layout_weight > 0
     camera_profile: str | None = None  # None: the one all routes name
     epochs: int = 12
     batch_size: int = 32
@@ -67,8 +68,9 @@ class TrainConfig:
     # weight of the auxiliary geometry head's error (routes that record geometry: simulator);
     # 0 trains the paper's loss alone (docs/policy.md, geometry as an auxiliary target)
     geometry_weight: float = 0.1
-    # weight of the auxiliary layout head's error (routes that record a layout: simulator);
-    # 0 turns it off (docs/policy.md, the layout as an auxiliary target)
+    # weight of the layout head's error (routes that record a layout: simulator): the policy's
+    # own head when it decides from the layout, else an auxiliary one; 0 turns it off
+    # (docs/policy.md, the layout)
     layout_weight: float = 0.0
     val_frac: float = 0.15  # of each label's routes held out
     frame_stride: int = 1  # use every n-th frame of each route
@@ -91,6 +93,10 @@ class TrainConfig:
             )
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
+        if self.decide_from not in DECIDE_FROM:
+            raise ValueError(f"decide_from must be one of {DECIDE_FROM}, got {self.decide_from!r}")
+        if self.decide_from == "layout" and not self.layout_weight:
+            raise ValueError("a policy deciding from the layout needs layout_weight > 0")
         if self.keep not in ("best", "last"):
             raise ValueError(f"keep must be 'best' or 'last', got {self.keep!r}")
         if self.init is not None and self.pretrained is not None:
@@ -202,26 +208,42 @@ class AuxHeads(torch.nn.Module):
     """The auxiliary heads, trained beside the paper's two: the car's place in the scene
     (GEOMETRY_FIELDS) from the class token, and what each patch shows (LAYOUT_CLASSES) from
     that patch's own token. They teach the backbone what the actions depend on, in terms no
-    colour or light changes; the car never runs them, so checkpoints do not keep them."""
+    colour or light changes; the car never runs them, so checkpoints do not keep them. A
+    policy that decides from the layout has its own layout head, and that one is scored."""
 
     def __init__(self, net: PolicyNet, cfg: TrainConfig) -> None:
         super().__init__()
         self.cfg, self.grid_hw = cfg, net.backbone.grid_hw
         dim = net.cfg.dim
         self.geometry = torch.nn.Linear(dim, len(GEOMETRY_FIELDS)) if cfg.geometry_weight else None
-        self.layout = torch.nn.Linear(dim, len(LAYOUT_CLASSES)) if cfg.layout_weight else None
+        self.layout = None
+        if cfg.layout_weight and net.layout_head is None:
+            self.layout = torch.nn.Linear(dim, len(LAYOUT_CLASSES))
+
+    def layout_logits(self, tokens: torch.Tensor, own: torch.Tensor | None) -> torch.Tensor | None:
+        """The per-patch layout logits to score: the policy's own, else this auxiliary head's
+        (None when neither is trained)."""
+        if own is not None or self.layout is None:
+            return own if self.cfg.layout_weight else None
+        logits: torch.Tensor = self.layout(tokens[:, 1:])
+        return logits
 
     def loss(
-        self, tokens: torch.Tensor, geometry: torch.Tensor, layout: torch.Tensor
+        self,
+        tokens: torch.Tensor,
+        geometry: torch.Tensor,
+        layout: torch.Tensor,
+        own_layout: torch.Tensor | None,
     ) -> torch.Tensor:
-        """Their weighted errors for the backbone's tokens (B, 1 + N, D)."""
+        """Their weighted errors for the backbone's tokens (B, 1 + N, D); own_layout: the
+        policy's own layout logits, if it decides from the layout."""
         total = tokens.new_zeros(())
         if self.geometry is not None:
             error = geometry_loss(self.geometry(tokens[:, 0]), geometry)
             total = total + self.cfg.geometry_weight * error
-        if self.layout is not None:
-            error = layout_loss(self.layout(tokens[:, 1:]), layout, self.grid_hw)
-            total = total + self.cfg.layout_weight * error
+        logits = self.layout_logits(tokens, own_layout)
+        if logits is not None:
+            total = total + self.cfg.layout_weight * layout_loss(logits, layout, self.grid_hw)
         return total
 
 
@@ -242,13 +264,14 @@ def evaluate(
         idx = np.arange(start, min(start + batch_size, len(s)))
         x, label, steering, throttle, _, layout = make_batch(s, idx, None, rng)
         tokens = net.backbone.tokens(x)
-        V, logits = net.heads(tokens[:, 0])
+        V, logits, own_layout = net.decide(tokens)
         if aux is not None and aux.geometry is not None:
             predicted.append(aux.geometry(tokens[:, 0]).numpy())
         known = layout[:, 0, 0] >= 0
-        if aux is not None and aux.layout is not None and bool(known.any()):
+        layout_logits = aux.layout_logits(tokens, own_layout) if aux is not None else None
+        if aux is not None and layout_logits is not None and bool(known.any()):
             share = layout_shares(layout[known], len(LAYOUT_CLASSES), aux.grid_hw)
-            guess = aux.layout(tokens[known, 1:]).argmax(-1)
+            guess = layout_logits[known].argmax(-1)
             layout_hits += int((guess == share.argmax(-1)).sum())
             layout_patches += guess.numel()
         loss, _ = policy_loss(V, logits, label, steering, throttle, k)
@@ -287,7 +310,7 @@ def build_net(cfg: TrainConfig) -> PolicyNet:
         net.load_state_dict(start.state_dict)
         log.info("starting from the weights of %s", cfg.init)
         return net
-    vit_cfg = replace(SIZES[cfg.size], input_norm=cfg.input_norm)
+    vit_cfg = replace(SIZES[cfg.size], input_norm=cfg.input_norm, decide_from=cfg.decide_from)
     if cfg.pretrained is None:
         return PolicyNet(vit_cfg)
     weights = read_state_dict(cfg.pretrained)
@@ -343,6 +366,11 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     log.info("dataset %s: %s", cfg.data, dataset.summary())
     if not dataset.routes:
         raise DatasetError(f"no complete routes in {cfg.data}")
+    if cfg.decide_from == "layout" and all(r.layout is None for r in dataset.routes):
+        raise DatasetError(
+            f"no route in {cfg.data} records a layout (layout.npy, the simulator's), and a "
+            "policy deciding from the layout learns it from those"
+        )
     profile_name = resolve_profile(cfg, dataset)
     profile = get_profile(profile_name)
     train_routes, val_routes = split_routes(dataset.routes, cfg.val_frac, cfg.seed)
@@ -399,9 +427,9 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
                 train_s, idx, cfg.augment, rng
             )
             tokens = net.backbone.tokens(x)
-            V, logits = net.heads(tokens[:, 0])
+            V, logits, own_layout = net.decide(tokens)
             loss, parts = policy_loss(V, logits, label, steering, throttle, cfg.k)
-            loss = loss + aux.loss(tokens, geometry, layout)
+            loss = loss + aux.loss(tokens, geometry, layout, own_layout)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)

@@ -36,8 +36,15 @@ def register(subparsers: Any) -> None:
         "--layout-weight",
         type=float,
         default=0.0,
-        help="weight of the auxiliary layout head (routes from the simulator record what each "
+        help="weight of the layout head's error (routes from the simulator record what each "
         "part of the frame shows: floor, wall, obstacle); 0: off",
+    )
+    p.add_argument(
+        "--decide-from",
+        choices=("token", "layout"),
+        default="token",
+        help="what the heads read: the class token (the paper's) or the layout the network "
+        "sees in each patch (needs --layout-weight > 0 and simulator routes; docs/policy.md)",
     )
     p.add_argument("--val-frac", type=float, default=0.15, help="routes held out per label")
     p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame")
@@ -90,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             threads=args.threads,
             augment=AUGMENT_PRESETS[args.augment],
             input_norm=args.input_norm,
+            decide_from=args.decide_from,
             init=args.init,
             keep=args.keep,
         )

@@ -64,3 +64,30 @@ def test_base_size_is_vit_b16() -> None:
     backbone = sum(p.numel() for p in net.backbone.parameters())
     # ViT-B/16 has 85.8M backbone parameters at 224x224 (197 positions); ours has 201 positions
     assert abs(backbone - 85_798_656 - 4 * 768) < 10
+
+
+def test_a_policy_deciding_from_the_layout_reads_nothing_else() -> None:
+    net = PolicyNet(replace(TINY, decide_from="layout"))
+    assert net.layout_head is not None
+    torch.nn.init.normal_(net.action_head.weight)  # non-zero heads: gradients reach the trunk
+    tokens = net.backbone.tokens(torch.rand(2, 3, 32, 64))
+    V, logits, layout_logits = net.decide(tokens)
+    assert V.shape == (2, 3, 2) and logits.shape == (2, 3)
+    assert layout_logits is not None and layout_logits.shape == (2, 8, 3)  # 2x4 patches
+    # the decision's error trains its own MLP, never the layout
+    V.sum().backward()  # type: ignore[no-untyped-call]
+    assert all(p.grad is None for p in [*net.backbone.parameters(), *net.layout_head.parameters()])
+    assert isinstance(net.trunk, torch.nn.Sequential) and net.trunk[0].weight.grad is not None
+    with pytest.raises(ValueError, match=r"takes \(32, 64\)"):
+        net(torch.rand(1, 3, 64, 64))
+    with pytest.raises(ValueError, match="decide_from"):
+        ViTConfig(decide_from="pixels")
+
+
+def test_the_papers_heads_read_the_class_token(tiny_net: PolicyNet) -> None:
+    x = torch.rand(2, 3, 32, 64)
+    with torch.no_grad():
+        V, logits, layout_logits = tiny_net.decide(tiny_net.backbone.tokens(x))
+        assert layout_logits is None and tiny_net.layout_head is None
+        assert torch.equal(V, tiny_net(x)[0]) and torch.equal(logits, tiny_net(x)[1])
+        assert torch.equal(logits, tiny_net.class_head(tiny_net.backbone(x)))

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import torch
 
 from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
 from phone_side.car.policy.model import PolicyNet
@@ -30,6 +32,20 @@ def test_onnx_parity(model_path: Path) -> None:
     pytest.importorskip("onnxruntime")
     path, diff = export_policy(model_path, "onnx")
     assert path.suffix == ".onnx" and path.is_file() and diff <= 1e-4
+
+
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+def test_a_policy_deciding_from_the_layout_exports(tmp_path: Path, fmt: str) -> None:
+    if fmt == "onnx":
+        pytest.importorskip("onnxruntime")
+    torch.manual_seed(0)
+    cfg = replace(TINY, image_hw=(160, 320), decide_from="layout")  # the sim profile's frames
+    net = PolicyNet(cfg)
+    for head in (net.action_head, net.class_head):
+        torch.nn.init.normal_(head.weight, std=0.5)
+    save_checkpoint(tmp_path / "l.pt", Checkpoint(cfg, "sim", net.state_dict()))
+    _, diff = export_policy(tmp_path / "l.pt", fmt)  # type: ignore[arg-type]
+    assert diff <= 1e-4
 
 
 def test_cli_prints_parity(model_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

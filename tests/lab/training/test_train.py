@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 
 import phone_side.lab.training.train as train_mod
-from phone_side.car.dataset import GEOMETRY_FIELDS, load_dataset, read_image_rgb
+from phone_side.car.dataset import GEOMETRY_FIELDS, DatasetError, load_dataset, read_image_rgb
 from phone_side.car.policy.checkpoint import load_checkpoint
 from phone_side.car.policy.inference import DrivingPolicy
 from phone_side.cli import main
@@ -78,6 +78,23 @@ def test_layout_head_trains_where_routes_record_a_layout(tmp_path: Path) -> None
     assert "layout_acc" not in train(_cfg(car, tmp_path / "c.pt", layout_weight=1.0))
     with pytest.raises(ValueError, match="layout_weight"):
         _cfg(sim, tmp_path / "x.pt", layout_weight=-1.0)
+
+
+def test_a_policy_deciding_from_the_layout_keeps_its_layout_head(tmp_path: Path) -> None:
+    sim = write_synthetic_dataset(tmp_path / "sim", routes=9, frames=4, layout=True)
+    out = tmp_path / "l.pt"
+    metrics = train(_cfg(sim, out, decide_from="layout", layout_weight=1.0))
+    assert 0.0 <= metrics["layout_acc"] <= 1.0
+    ckpt = load_checkpoint(out)
+    assert ckpt.model_config.decide_from == "layout"
+    assert {"layout_head.weight", "trunk.0.weight"} <= ckpt.state_dict.keys()  # the car runs it
+    frame = read_image_rgb(load_dataset(sim).routes[0].frames[0].image_path)
+    assert -1 <= DrivingPolicy.load(out).act(frame).steering <= 1
+    car = write_synthetic_dataset(tmp_path / "car", routes=9, frames=4)  # no layout recorded
+    with pytest.raises(DatasetError, match="records a layout"):
+        train(_cfg(car, tmp_path / "c.pt", decide_from="layout", layout_weight=1.0))
+    with pytest.raises(ValueError, match="needs layout_weight > 0"):
+        _cfg(sim, tmp_path / "x.pt", decide_from="layout")
 
 
 def test_resume_after_interruption(
