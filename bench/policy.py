@@ -3,6 +3,9 @@
     python -m bench.policy                 # readable table
     python -m bench.policy --json          # ... and one JSON object as the last line
 
+Each of `--layout-sizes` gets a second row with heads that decide from the layout
+(model.py), beside its class-token row: the `x token` ratio is measured in the same run.
+
 Latency: batch 1, `--threads` torch threads (2 by default, as on the car), inference mode,
 p50/p99 over `--iters` calls after warm-up. Training: samples/s of forward + backward + AdamW
 on random 320x160 batches with the paper's loss (data loading excluded; `codriver-car train`
@@ -14,6 +17,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from dataclasses import replace
 
 import torch
 
@@ -66,6 +70,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES))
     parser.add_argument("--train-sizes", nargs="*", default=["micro", "micro-half", "mini"])
+    parser.add_argument("--layout-sizes", nargs="*", default=["micro-half"], choices=list(SIZES))
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--iters", type=int, default=100, help="timed forward calls per size")
     parser.add_argument("--batch", type=int, default=32, help="training batch size")
@@ -76,13 +81,17 @@ def main() -> None:
     torch.manual_seed(0)
 
     rows = []
-    for name in args.sizes:
-        cfg = SIZES[name]
+    variants = [(name, "token") for name in args.sizes]
+    variants += [(name, "layout") for name in args.layout_sizes]
+    token_p50: dict[str, float] = {}
+    for name, decide_from in variants:
+        cfg = replace(SIZES[name], decide_from=decide_from)
         net = PolicyNet(cfg).eval()
         iters = args.iters if cfg.dim < 384 else max(10, args.iters // 5)  # big ones are slow
         p50, p99 = forward_latency_ms(net, iters)
         row = {
             "size": name,
+            "decide_from": decide_from,
             "dim": cfg.dim,
             "depth": cfg.depth,
             "heads": cfg.heads,
@@ -94,11 +103,18 @@ def main() -> None:
         }
         if name in args.train_sizes:
             row["train_samples_per_s"] = train_samples_per_s(net, args.batch, args.train_steps)
+        if decide_from == "token":
+            token_p50[name] = p50
+        elif name in token_p50:
+            row["forward_p50_x_token"] = p50 / token_p50[name]
         rows.append(row)
         train = row["train_samples_per_s"]
+        ratio = row.get("forward_p50_x_token")
         print(
-            f"{name:>6}  dim {cfg.dim:>3} depth {cfg.depth:>2} heads {cfg.heads:>2}  "
-            f"{row['params_m']:6.2f} M params  forward p50 {p50:8.2f} ms  p99 {p99:8.2f} ms  "
+            f"{name:>10} {decide_from:>6}  dim {cfg.dim:>3} depth {cfg.depth:>2} "
+            f"heads {cfg.heads:>2}  {row['params_m']:6.2f} M params  "
+            f"forward p50 {p50:8.2f} ms  p99 {p99:8.2f} ms  "
+            + (f"(x{ratio:.2f} token)  " if ratio is not None else "")
             + (f"train {train:6.1f} samples/s" if train is not None else ""),
             flush=True,
         )

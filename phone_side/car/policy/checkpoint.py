@@ -2,11 +2,11 @@
 
     {
       "format": "codriver-policy", "version": 1,
-      "model": ViTConfig.to_dict(),          # backbone shape, input size, pixel normalisation
+      "model": ViTConfig.to_dict(),          # backbone shape, input size, pixels, heads
       "camera_profile": "sim",               # name in phone_side.car.camera_profiles.PROFILES
       "train": {...},                        # the TrainConfig used (empty if not trained here)
       "metrics": {...},                      # offline validation metrics at save time
-      "state_dict": PolicyNet.state_dict(),  # backbone.* (timm names), action_head.*, class_head.*
+      "state_dict": PolicyNet.state_dict(),  # backbone.* (timm names), the heads (model.py)
     }
 
 weights_only=True means loading never runs code from the file (no pickle of arbitrary objects).
