@@ -7,10 +7,11 @@ every scene drawn fresh by the generator (train split), seen through the phone c
 frame and the car's `iphone` crop; the network decides from the layout it sees (floor, wall,
 obstacle per patch, learnt from the simulator's ground truth; model.py). Then DAgger: the
 trained policy drives new scenes told each route's side, the expert labels the states it
-visits, and training goes on from its weights on all the data. Last, every round's model drives the same train-split courses (check.py) and
-the one that drives the most of them ships: the rounds' models spread widely, and offline loss
-does not say which drives best. Every step is skipped when its output is already complete, so
-an interrupted run continues where it stopped.
+visits, and training goes on from its weights on all the data. Last, every round's model
+drives the same train-split courses (check.py) and the one that drives the most of them ships:
+the rounds' models spread widely, and offline loss does not say which drives best. Every step
+is skipped when its output is already complete, so an interrupted run continues where it
+stopped.
 """
 
 from __future__ import annotations
