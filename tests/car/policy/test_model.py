@@ -75,7 +75,7 @@ def test_a_policy_deciding_from_the_layout_reads_nothing_else() -> None:
     assert V.shape == (2, 3, 2) and logits.shape == (2, 3)
     assert layout_logits is not None and layout_logits.shape == (2, 8, 3)  # 2x4 patches
     # the decision's error trains its own MLP, never the layout
-    V.sum().backward()  # type: ignore[no-untyped-call]
+    V.sum().backward()  # type: ignore[no-untyped-call]  # torch's backward is untyped
     assert all(p.grad is None for p in [*net.backbone.parameters(), *net.layout_head.parameters()])
     assert isinstance(net.trunk, torch.nn.Sequential) and net.trunk[0].weight.grad is not None
     with pytest.raises(ValueError, match=r"takes \(32, 64\)"):

@@ -10,7 +10,7 @@ import torch
 from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
 from phone_side.car.policy.model import PolicyNet
 from phone_side.cli import main
-from phone_side.lab.training.export import export_policy
+from phone_side.lab.training.export import ExportFormat, export_policy
 from tests.policy_fixtures import TINY
 
 
@@ -35,7 +35,7 @@ def test_onnx_parity(model_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
-def test_a_policy_deciding_from_the_layout_exports(tmp_path: Path, fmt: str) -> None:
+def test_a_policy_deciding_from_the_layout_exports(tmp_path: Path, fmt: ExportFormat) -> None:
     if fmt == "onnx":
         pytest.importorskip("onnxruntime")
     torch.manual_seed(0)
@@ -44,7 +44,7 @@ def test_a_policy_deciding_from_the_layout_exports(tmp_path: Path, fmt: str) -> 
     for head in (net.action_head, net.class_head):
         torch.nn.init.normal_(head.weight, std=0.5)
     save_checkpoint(tmp_path / "l.pt", Checkpoint(cfg, "sim", net.state_dict()))
-    _, diff = export_policy(tmp_path / "l.pt", fmt)  # type: ignore[arg-type]
+    _, diff = export_policy(tmp_path / "l.pt", fmt)
     assert diff <= 1e-4
 
 
