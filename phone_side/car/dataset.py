@@ -42,7 +42,8 @@ GEOMETRY_FIELDS = ("offset_m", "yaw_rad", "group_dx_m", "group_dy_m")
 GEOMETRY_HEADER = ("frame", *GEOMETRY_FIELDS)
 # What each part of the policy's input shows (a simulator knows; a car does not): one class
 # per cell of a LAYOUT_HW grid over the 320x160 input (8x8 pixels a cell). Training uses it as
-# a dense auxiliary target: the classes, unlike their colours, do not change from hall to hall.
+# a dense target (the layout head the policy decides from, or an auxiliary one): the classes,
+# unlike their colours, do not change from hall to hall.
 LAYOUT_CLASSES = ("floor", "wall", "obstacle")
 LAYOUT_HW = (20, 40)
 ROUTE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")

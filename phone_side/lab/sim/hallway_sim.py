@@ -186,7 +186,7 @@ class HallwaySim:
 
     def layout(self) -> np.ndarray:
         """What the policy's input shows now, a LAYOUT_CLASSES index per cell of LAYOUT_HW
-        (uint8): a dense auxiliary target (docs/dataset.md)."""
+        (uint8): the layout heads' target (docs/dataset.md)."""
         return self._world.classify(self._camera.segment(self.pose, *LAYOUT_HW))
 
     def frame_meta(self) -> dict[str, Any]:

@@ -47,7 +47,7 @@ def geometry_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor
 def layout_loss(
     logits: torch.Tensor, layout: torch.Tensor, grid_hw: tuple[int, int]
 ) -> torch.Tensor:
-    """Cross-entropy of the auxiliary layout head's per-patch logits (B, gh * gw, C) against
+    """Cross-entropy of a layout head's per-patch logits (B, gh * gw, C) against
     the share of each class in that patch of `layout` (B, *LAYOUT_HW) int64, over the frames
     whose layout is known (rows of -1 where a route has none), 0 when none is."""
     known = layout[:, 0, 0] >= 0

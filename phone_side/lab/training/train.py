@@ -222,9 +222,12 @@ class AuxHeads(torch.nn.Module):
 
     def layout_logits(self, tokens: torch.Tensor, own: torch.Tensor | None) -> torch.Tensor | None:
         """The per-patch layout logits to score: the policy's own, else this auxiliary head's
-        (None when neither is trained)."""
-        if own is not None or self.layout is None:
-            return own if self.cfg.layout_weight else None
+        (None when no layout is trained)."""
+        if not self.cfg.layout_weight:
+            return None
+        if own is not None:
+            return own
+        assert self.layout is not None  # built whenever the policy has no layout head of its own
         logits: torch.Tensor = self.layout(tokens[:, 1:])
         return logits
 
