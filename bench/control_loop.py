@@ -1,6 +1,6 @@
 """Benchmark the car's control loop on each policy runtime: per-tick time split into preprocess /
-policy / rest, and the achieved loop rate, for the shipped default policy on PyTorch and the
-same policy exported to ONNX Runtime, in one run.
+policy / rest, and the achieved loop rate, for a policy file (the shipped default unless
+`--policy`) on PyTorch and the same policy exported to ONNX Runtime, in one run.
 
 The loop runs paced in real time, exactly as `codriver-car drive` runs it, with a synthetic
 camera (fresh frames of the policy's camera-profile input size), an actuator that does
@@ -9,7 +9,8 @@ advisor (it never answers), so frames are JPEG-encoded and published on the link
 thread at the advise rate, as when driving. Rounds alternate between the runtimes, so both see
 the same machine load; the ratios compare them within this run.
 
-    python -m bench.control_loop [--ticks 300] [--rounds 2] [--rate 30] [--threads 1] [--json]
+    python -m bench.control_loop [--policy MODEL.pt] [--ticks 300] [--rounds 2] [--rate 30]
+                                 [--threads 1] [--json]
 """
 
 from __future__ import annotations
@@ -124,14 +125,17 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=2, help="alternations of the runtimes")
     parser.add_argument("--rate", type=float, default=30.0)
     parser.add_argument("--threads", type=int, default=1, help="policy threads (drive's default)")
+    parser.add_argument(
+        "--policy", type=Path, default=DEFAULT_MODEL_PATH, help="model file (.pt) to drive"
+    )
     add_json_flag(parser)
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
 
     with tempfile.TemporaryDirectory() as tmp:
-        onnx_path, parity = export_policy(DEFAULT_MODEL_PATH, "onnx", Path(tmp) / "default.onnx")
+        onnx_path, parity = export_policy(args.policy, "onnx", Path(tmp) / "policy.onnx")
         policies = {
-            "torch": load_policy(DEFAULT_MODEL_PATH, threads=args.threads),
+            "torch": load_policy(args.policy, threads=args.threads),
             "onnx": load_policy(onnx_path, threads=args.threads),
         }
     profile = policies["torch"].profile
@@ -146,7 +150,7 @@ def main() -> int:
         frames_published = link.frames_published
         undeclare(advisor)
     result: dict[str, Any] = {
-        "policy": str(DEFAULT_MODEL_PATH.name),
+        "policy": str(args.policy.name),
         "onnx_parity_max_abs_diff": parity,
         "camera_hw": list(hw),
         "profile": profile.name,
@@ -159,7 +163,7 @@ def main() -> int:
         ratio = onnx_figures[f"{part}_p50_ms"] / torch_figures[f"{part}_p50_ms"]
         result[f"onnx_over_torch_{part}_p50"] = round(ratio, 3)
 
-    print(f"policy: {DEFAULT_MODEL_PATH} (and its ONNX export, parity {parity:.2g})")
+    print(f"policy: {args.policy} (and its ONNX export, parity {parity:.2g})")
     print(f"camera {hw[1]}x{hw[0]} -> profile {profile.name}; {args.threads} policy thread(s)")
     rows = [
         [name, *(figures[f"{part}_{q}_ms"] for part in PARTS for q in ("p50", "p99")),
