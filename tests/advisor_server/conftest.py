@@ -96,7 +96,11 @@ class FakeBackend:
 
 @dataclasses.dataclass
 class Car:
-    """The car side of a test: publishes frames, collects instructions per vehicle."""
+    """The car side of a test: publishes frames, collects instructions per vehicle.
+
+    Its publishers BLOCK under congestion: zenoh's default drops, and a test frame the transport
+    dropped (say, right after a 4 MiB one on a busy machine) would read as a server bug.
+    """
 
     session: zenoh.Session
     answers: queue.Queue[Instruction] = dataclasses.field(default_factory=queue.Queue)
@@ -111,7 +115,9 @@ class Car:
 
     def publisher(self, vehicle: str) -> Any:
         if vehicle not in self._publishers:
-            publisher = self.session.declare_publisher(KEYS.frame(vehicle))
+            publisher = self.session.declare_publisher(
+                KEYS.frame(vehicle), congestion_control=zenoh.CongestionControl.BLOCK
+            )
             assert wait_until(lambda: has_subscribers(publisher))
             self._publishers[vehicle] = publisher
         return self._publishers[vehicle]

@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import msgpack
 import pytest
+import zenoh
 
 from advisor_server import Advice, AdviceRequest, AdvisorServer, BackendError
 from shared import MAX_MESSAGE_BYTES, Command, Instruction, encode
@@ -158,7 +159,9 @@ def test_invalid_frames_are_counted_logged_once_and_survived(
             car.send_raw("car-1", payload)
             time.sleep(0.01)
     car.send_raw("car-1", b"x" * (MAX_MESSAGE_BYTES + 1))
-    loopback.car.put(f"{KEYS.prefix}/{'x' * 65}/frame", b"")  # not a valid vehicle id
+    loopback.car.put(  # not a valid vehicle id; BLOCK, as the Car's publishers do
+        f"{KEYS.prefix}/{'x' * 65}/frame", b"", congestion_control=zenoh.CongestionControl.BLOCK
+    )
 
     def dropped_for(reason: str) -> Callable[[], bool]:
         return lambda: server.stats.frames_dropped.get(reason=reason) >= 1
