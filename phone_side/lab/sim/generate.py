@@ -46,7 +46,11 @@ class Family:
     lighting: str | None = None  # None: drawn
     both_sides_free: bool = False  # the paper's training scenes: LEFT and RIGHT both pass
     mirrored: bool = False
-    emptied: bool = False  # the `single` scene of the same seed with its group taken away
+    emptied: str | None = None  # the scene of this family and seed with its group taken away
+    # both-sides-free groups: how far off the centre line they may sit (both gaps stay wide)
+    off_centre_m: float = 0.15
+    # things along the walls may stand beside a group too, clear of the expert's path round it
+    things_by_groups: bool = False
 
 
 FAMILIES: dict[str, Family] = {
@@ -54,7 +58,12 @@ FAMILIES: dict[str, Family] = {
                      both_sides_free=True),
     "empty": Family("no blocking group: things along the walls only (MIDDLE routes)", (0, 0)),
     "emptied": Family("the `single` scene of the same seed without its group (MIDDLE routes in "
-                      "the same hall)", (0, 0), emptied=True),
+                      "the same hall)", (0, 0), emptied="single"),
+    "cluttered": Family("one group ahead, both sides free, up to 0.5 m off the centre line, "
+                        "things along the walls beside it too (LEFT / RIGHT routes)", (1, 1),
+                        both_sides_free=True, off_centre_m=0.5, things_by_groups=True),
+    "cluttered-emptied": Family("the `cluttered` scene of the same seed without its group "
+                                "(MIDDLE routes in the same hall)", (0, 0), emptied="cluttered"),
     "one": Family("a course with one blocking group", (1, 1)),
     "two": Family("a course with two blocking groups", (2, 2)),
     "three": Family("a course with three blocking groups", (3, 3)),
@@ -86,7 +95,7 @@ def generate(family: str, split: str, seed: int, check: bool = True) -> dict[str
     fam = FAMILIES[family]
     name = f"{split}-{family}-{seed:03d}"
     if fam.emptied:
-        doc = without_blocking(generate("single", split, seed, check))
+        doc = without_blocking(generate(fam.emptied, split, seed, check))
         doc["name"] = name
         doc["description"] = f"generated: {fam.description} ({split} split, seed {seed})"
         return doc
@@ -106,6 +115,14 @@ def generate(family: str, split: str, seed: int, check: bool = True) -> dict[str
         if outcome is not None and outcome.success:
             return doc
     raise GenerateError(f"{name}: no passable scene in {_MAX_TRIES} draws")
+
+
+def emptied_twin(family: str) -> str:
+    """The family whose scenes are `family`'s without their group (`single` -> `emptied`)."""
+    for name, fam in FAMILIES.items():
+        if fam.emptied == family:
+            return name
+    raise GenerateError(f"family {family!r} has no emptied twin")
 
 
 def write_scenes(out: Path, family: str, split: str, seeds: range) -> list[Path]:
@@ -209,10 +226,9 @@ class _Drawer:
             "floor_pattern": self.pick(("tiles", "plain", "planks", "checker")),
             "doors": self.doors(length_m),
         }
-        obstacles: list[dict[str, Any]] = []
-        for x_m in group_x:
-            obstacles += self.group(x_m, _section_at(sections, x_m))
-        obstacles += self.wall_things(length_m, sections, group_x)
+        groups = [self.group(x_m, _section_at(sections, x_m)) for x_m in group_x]
+        obstacles = [thing for group in groups for thing in group]
+        obstacles += self.wall_things(length_m, sections, dict(zip(group_x, groups, strict=True)))
         doc = {
             "name": name,
             "hallway": hallway,
@@ -272,8 +288,8 @@ class _Drawer:
         spread_m = 0.25 * (n - 1)
         if self.family.both_sides_free:
             # both gaps at least 0.65 m: the cluster sits near the centre line
-            room = max(0.0, half_w - 0.65 - spread_m / 2 - 0.25)
-            y_m = center + self.u(-min(room, 0.15), min(room, 0.15))
+            room = min(max(0.0, half_w - 0.65 - spread_m / 2 - 0.25), self.family.off_centre_m)
+            y_m = center + self.u(-room, room)
         else:
             # off the centre line to one side: the other side is clearly the wider gap
             side = 1.0 if self.rng.random() < 0.5 else -1.0
@@ -290,14 +306,21 @@ class _Drawer:
         return placed
 
     def wall_things(
-        self, length_m: float, sections: list[dict[str, Any]], group_x: list[float]
+        self,
+        length_m: float,
+        sections: list[dict[str, Any]],
+        groups: dict[float, list[dict[str, Any]]],
     ) -> list[dict[str, Any]]:
-        """Things along the walls (not blocking), kept 2.6 m away from every group so that no
-        swerve meets them."""
+        """Things along the walls (not blocking). Most families keep them 2.6 m away from every
+        group (`groups`: the things of each, by its x), so that no swerve meets them; with
+        `things_by_groups` one may stand beside a group where it leaves the expert's path round
+        that group 0.12 m clear (real halls have bins just past the obstacle)."""
         things = []
-        for _ in range(int(self.rng.integers(0, 4))):
+        by_groups = self.family.things_by_groups
+        for _ in range(int(self.rng.integers(0, 6 if by_groups else 4))):
             x_m = self.u(1.5, length_m - 0.5)
-            if any(abs(x_m - g) < 2.6 for g in group_x):
+            near = [group for g, group in groups.items() if abs(x_m - g) < 2.6]
+            if near and not by_groups:
                 continue
             section = _section_at(sections, x_m)
             side = 1.0 if self.rng.random() < 0.5 else -1.0
@@ -306,7 +329,9 @@ class _Drawer:
             thing["x_m"] = round(x_m, 3)
             wall = section["center_y_m"] + side * section["width_m"] / 2
             thing["y_m"] = round(wall - side * (reach + 0.03), 3)
-            if abs(thing["y_m"] - section["center_y_m"]) - reach > 0.45:
+            inner_m = side * (thing["y_m"] - section["center_y_m"]) - reach
+            path_m = max((_path_reach(group, side, section) for group in near), default=0.0)
+            if inner_m > max(0.45, path_m + 0.12):
                 things.append(thing)
         return things
 
@@ -368,6 +393,17 @@ def _section_at(sections: list[dict[str, Any]], x_m: float) -> dict[str, Any]:
         if s["x_start_m"] <= x_m:
             current = s
     return current
+
+
+def _path_reach(group: list[dict[str, Any]], side: float, section: dict[str, Any]) -> float:
+    """How far from the centre line, on `side` (+1 left, -1 right), the car's outer edge comes
+    when the expert passes `group` on that side (the expert's pass line: expert.py)."""
+    from phone_side.lab.sim.car import CAR
+    from phone_side.lab.sim.expert import PASS_CLEARANCE_M
+
+    centre_m, wall_m = float(section["center_y_m"]), float(section["width_m"]) / 2
+    edge_m = max(side * (float(t["y_m"]) - centre_m) + _half_size(t) for t in group)
+    return min(edge_m + PASS_CLEARANCE_M, (edge_m + wall_m) / 2) + CAR.width_m / 2
 
 
 def _half_size(thing: dict[str, Any]) -> float:

@@ -5,13 +5,17 @@ from __future__ import annotations
 import colorsys
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from phone_side.cli import main
 from phone_side.lab.sim import generate as gen
+from phone_side.lab.sim.expert import Expert
+from phone_side.lab.sim.hallway_sim import HallwaySim
 from phone_side.lab.sim.oracle import obstacle_groups
-from phone_side.lab.sim.scenario import load_scenario, parse_scenario
+from phone_side.lab.sim.scenario import Scenario, load_scenario, parse_scenario
+from shared import Command
 
 
 def _hue(color: list[float]) -> float | None:
@@ -58,7 +62,7 @@ def test_every_family_gives_a_valid_clear_decision(family: str) -> None:
     assert lo <= len(blocking) <= hi
     for g in blocking:
         left, right = (g.left.width_m if g.left else 0.0), (g.right.width_m if g.right else 0.0)
-        if family == "single":
+        if gen.FAMILIES[family].both_sides_free:
             assert min(left, right) >= gen.MIN_GAP_M
         else:
             assert abs(left - right) >= gen.MARGIN_M
@@ -74,15 +78,68 @@ def test_mirror_swaps_the_decisions() -> None:
     assert mirrored_sides == [s.mirrored() for s in sides]
 
 
-def test_emptied_is_the_single_scene_without_its_group() -> None:
-    single, emptied = gen.generate("single", "train", 2), gen.generate("emptied", "train", 2)
-    assert emptied["name"] == "train-emptied-002"
+@pytest.mark.parametrize(
+    ("base", "twin"), [("single", "emptied"), ("cluttered", "cluttered-emptied")]
+)
+def test_emptied_is_the_scene_without_its_group(base: str, twin: str) -> None:
+    assert gen.emptied_twin(base) == twin
+    single, emptied = gen.generate(base, "train", 2), gen.generate(twin, "train", 2)
+    assert emptied["name"] == f"train-{twin}-002"
     for key in ("hallway", "lighting", "camera", "start", "goal_x_m"):
         assert emptied[key] == single[key]
     kept = parse_scenario(emptied, source="e", default_name="e")
     assert not [g for g in obstacle_groups(kept) if g.blocking]
     assert all(o in single["obstacles"] for o in emptied["obstacles"])  # the wall things stay
     assert len(emptied["obstacles"]) < len(single["obstacles"])
+
+
+def test_a_family_without_a_twin_is_a_clear_error() -> None:
+    with pytest.raises(gen.GenerateError, match="'two' has no emptied twin"):
+        gen.emptied_twin("two")
+
+
+def _things_beside_the_group(doc: dict[str, Any]) -> tuple[Scenario, list[str], float]:
+    """The scene, the things along the walls within 2.6 m of its one group, and how far off
+    its section's centre line the group sits."""
+    scenario = parse_scenario(doc, source="gen", default_name="gen")
+    (group,) = [g for g in obstacle_groups(scenario) if g.blocking]
+    members = {m.name for m in group.members}
+    x_m = (group.x_min_m + group.x_max_m) / 2
+    beside = [
+        o.name for o in scenario.obstacles if o.name not in members and abs(o.x_m - x_m) < 2.6
+    ]
+    y_m = (min(m.y_min_m for m in group.members) + max(m.y_max_m for m in group.members)) / 2
+    section = max(
+        (s for s in scenario.hallway.sections if s.x_start_m <= x_m), key=lambda s: s.x_start_m
+    )
+    return scenario, beside, abs(y_m - section.center_y_m)
+
+
+def _expert_passes(scenario: Scenario, side: Command) -> bool:
+    with HallwaySim(scenario, width=32, height=16) as sim:
+        sim.reset(0)
+        expert = Expert(sim, plan=side)
+        while True:
+            steering, throttle, _ = expert.act()
+            result = sim.step(steering, throttle)
+            if result.done:
+                assert result.outcome is not None
+                return result.outcome.success
+
+
+def test_cluttered_puts_things_beside_the_group_that_both_routes_pass() -> None:
+    """`single` keeps every wall thing 2.6 m from the group, near the centre line; `cluttered`
+    stands some beside it and moves the group off the centre line, and the expert still passes
+    on either side (a route the expert cannot drive would teach nothing)."""
+    singles = [_things_beside_the_group(gen.generate("single", "train", s)) for s in range(8)]
+    assert not any(beside for _, beside, _ in singles)
+    assert max(off for _, _, off in singles) <= 0.15 + 0.05  # a member's jitter: 0.05
+    cluttered = [_things_beside_the_group(gen.generate("cluttered", "train", s)) for s in range(8)]
+    assert max(off for _, _, off in cluttered) > 0.3
+    crowded = [scenario for scenario, beside, _ in cluttered if beside]
+    assert len(crowded) >= 2
+    for scenario in crowded[:2]:
+        assert _expert_passes(scenario, Command.LEFT) and _expert_passes(scenario, Command.RIGHT)
 
 
 def test_cli_writes_scenario_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
