@@ -16,9 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 # Course families of the train split the check drives, `count` seeds each (0..count-1; the
-# recipe trains on `single` and `empty` scenes only).
+# recipe trains on `single`-like scenes only). 40 courses: a course's outcome hardly depends on
+# the start, so only more courses tell two good models apart (docs/policy.md, the check).
 CHECK_SCENES = (
-    ("one", 3), ("two", 4), ("three", 3), ("narrow", 3), ("wide", 3), ("dim", 2), ("backlight", 2),
+    ("one", 6), ("two", 8), ("three", 6), ("narrow", 6), ("wide", 6), ("dim", 4), ("backlight", 4),
 )  # fmt: skip
 CHECK_SEED = 7  # the start jitter's seed in every scene
 

@@ -34,11 +34,13 @@ log = logging.getLogger(__name__)
 class Recipe:
     description: str
     scenes: int = 20  # `single` scenes (a LEFT and a RIGHT route each) and as many for MIDDLE
-    # the MIDDLE routes' scenes: `emptied`, each `single` scene without its group, or `empty`,
-    # halls of their own (as the shipped generalist.pt was made)
+    # the MIDDLE routes' scenes: `emptied`, each LEFT / RIGHT scene's twin without its group,
+    # or `empty`, halls of their own
     middle: str = "emptied"
-    dagger_rounds: int = 2
-    dagger_scenes: int = 16  # fresh scenes of each family per round
+    # DAgger rounds: the family and count of each round's fresh LEFT / RIGHT scenes (and as many
+    # MIDDLE ones). The last round's `cluttered` scenes stand things beside the group and move it
+    # off the centre line: the swerves the `single` scenes never show (docs/policy.md).
+    dagger: tuple[tuple[str, int], ...] = (("single", 16), ("single", 16), ("cluttered", 24))
     epochs: int = 8
     dagger_epochs: int = 3
     hz: float = 15.0  # recording (and check) rate: neighbouring frames at 30 Hz are near copies
@@ -58,10 +60,10 @@ class Recipe:
 
 
 RECIPES = {
-    "generalist": Recipe("generalist.pt: generated scenes, phone frames, two DAgger rounds"),
+    "generalist": Recipe("generalist.pt: generated scenes, phone frames, three DAgger rounds"),
     "smoke": Recipe(
         "a minute-long run of every step (tests)",
-        scenes=1, dagger_rounds=1, dagger_scenes=1, epochs=1, dagger_epochs=1, camera="sim",
+        scenes=1, dagger=(("single", 1),), epochs=1, dagger_epochs=1, camera="sim",
         check_scenes=(("one", 1),),
     ),
 }  # fmt: skip
@@ -73,7 +75,7 @@ def run_recipe(
     """Make the model `out` in folder `work`; returns (and writes to work/recipe.json) the
     figures: scenes, routes, frames and seconds of every step, and the final metrics."""
     from phone_side.lab.sim.collect import SteeringNoise, collect
-    from phone_side.lab.sim.generate import write_scenes
+    from phone_side.lab.sim.generate import emptied_twin, write_scenes
     from phone_side.lab.training.augment import AUGMENT_PRESETS
     from phone_side.lab.training.train import TrainConfig, train
 
@@ -87,11 +89,12 @@ def run_recipe(
         report["steps"].append(entry)
         log.info("recipe: %s", json.dumps(entry))
 
-    def scenes(seeds: range, tag: str) -> list[str]:
+    def scenes(family: str, seeds: range, tag: str) -> list[str]:
         t0 = time.monotonic()
         folder = work / "scenes"
-        paths = write_scenes(folder, "single", "train", seeds)
-        paths += write_scenes(folder, recipe.middle, "train", seeds)
+        middle = emptied_twin(family) if recipe.middle == "emptied" else recipe.middle
+        paths = write_scenes(folder, family, "train", seeds)
+        paths += write_scenes(folder, middle, "train", seeds)
         step(f"scenes {tag}", t0, scenes=len(paths))
         return [str(p) for p in paths]
 
@@ -140,25 +143,28 @@ def run_recipe(
 
     def check(model: Path, scenes: list[Path]) -> int:
         """Courses `model` drives to the goal (kept in MODEL.check.json: a rerun reads it,
-        unless the model was written after it)."""
+        unless the model was written after it or the courses changed)."""
         saved = model.with_name(model.name + ".check.json")
-        if not saved.is_file() or saved.stat().st_mtime < model.stat().st_mtime:
+        courses = [p.stem for p in scenes]
+        if not _checked(saved, model, courses):
             t0 = time.monotonic()
             results = check_policy(model, scenes, recipe.camera, recipe.hz, workers)
             failed = [f"{Path(r.scene).stem} {r.outcome} {r.detail}" for r in results if
                       r.outcome != "success"]  # fmt: skip
-            saved.write_text(json.dumps({"passed": len(results) - len(failed), "failed": failed}))
-            step(f"check {model.stem}", t0, passed=len(results) - len(failed), failed=failed)
+            passed = len(results) - len(failed)
+            saved.write_text(json.dumps({"passed": passed, "failed": failed, "courses": courses}))
+            step(f"check {model.stem}", t0, passed=passed, failed=failed)
         return int(json.loads(saved.read_text())["passed"])
 
-    gather(scenes(range(recipe.scenes), "round 0"), "round 0")
+    gather(scenes("single", range(recipe.scenes), "round 0"), "round 0")
     model = work / "round0.pt"
     if not trained(model):
         fit(model, "round 0", epochs=recipe.epochs, lr=recipe.lr)
     rounds = [model]
-    for r in range(1, recipe.dagger_rounds + 1):
-        first = recipe.scenes + (r - 1) * recipe.dagger_scenes
-        fresh = scenes(range(first, first + recipe.dagger_scenes), f"round {r}")
+    first = recipe.scenes
+    for r, (family, count) in enumerate(recipe.dagger, start=1):
+        fresh = scenes(family, range(first, first + count), f"round {r}")
+        first += count
         gather(fresh, f"dagger {r}", policy=str(model), prefix=f"dagger{r}_")
         nxt = work / f"round{r}.pt"
         if not trained(nxt):
@@ -177,6 +183,14 @@ def run_recipe(
     report["model"] = str(out)
     (work / "recipe.json").write_text(json.dumps(report, indent=1) + "\n")
     return report
+
+
+def _checked(saved: Path, model: Path, courses: list[str]) -> bool:
+    """Whether `saved` holds `model`'s check on these courses (files from before the course
+    list was kept name none, and are checked again)."""
+    if not saved.is_file() or saved.stat().st_mtime < model.stat().st_mtime:
+        return False
+    return bool(json.loads(saved.read_text()).get("courses") == courses)
 
 
 def trained(model: Path) -> bool:

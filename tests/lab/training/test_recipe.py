@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import replace
 from pathlib import Path
 
 from phone_side.car.dataset import load_dataset
 from phone_side.car.policy.load import load_policy
-from phone_side.lab.training.recipe import RECIPES, run_recipe, trained
+from phone_side.lab.training.recipe import RECIPES, _checked, run_recipe, trained
 from phone_side.lab.training.train import state_path
 
 
@@ -51,3 +52,17 @@ def test_a_round_is_trained_only_once_its_resumable_state_is_gone(tmp_path: Path
     assert not trained(model)  # interrupted mid-round: the recipe resumes it
     state_path(model).unlink()
     assert trained(model)
+
+
+def test_a_check_is_reused_only_for_the_same_model_and_courses(tmp_path: Path) -> None:
+    model, saved = tmp_path / "round1.pt", tmp_path / "round1.pt.check.json"
+    model.write_bytes(b"weights")
+    saved.write_text(json.dumps({"passed": 3, "failed": [], "courses": ["a", "b", "c"]}))
+    assert _checked(saved, model, ["a", "b", "c"])
+    assert not _checked(saved, model, ["a", "b", "c", "d"])  # the check has more courses now
+    saved.write_text(json.dumps({"passed": 3, "failed": []}))  # from before courses were kept
+    assert not _checked(saved, model, ["a", "b", "c"])
+    saved.write_text(json.dumps({"passed": 3, "failed": [], "courses": ["a", "b", "c"]}))
+    later = saved.stat().st_mtime + 10
+    os.utime(model, (later, later))  # the model was trained again after its check
+    assert not _checked(saved, model, ["a", "b", "c"])
