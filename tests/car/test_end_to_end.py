@@ -136,10 +136,13 @@ def test_advised_drive_end_to_end(loopback: Loopback, car: Car) -> None:
     control = loopback.server.declare_publisher(KEYS.control(VEHICLE))
     responder = Responder(loopback.server, command=Command.RIGHT)
     try:
-        tokens = loopback.server.liveliness().get(KEYS.all_vehicles(), timeout=2.0)
-        assert [str(reply.ok.key_expr) for reply in tokens if reply.ok] == [
-            KEYS.vehicle_token(VEHICLE)
-        ]
+
+        def vehicles() -> list[str]:
+            replies = loopback.server.liveliness().get(KEYS.all_vehicles(), timeout=2.0)
+            return [str(reply.ok.key_expr) for reply in replies if reply.ok]
+
+        # the car's token reaches the server's session a moment after it is declared
+        assert wait_until(lambda: vehicles() == [KEYS.vehicle_token(VEHICLE)], 6.0, 0.05)
         car.drive(45)
         assert car.loop.last is not None and car.loop.last.decision.mode is Mode.ADVISED
         assert car.loop.last.decision.command is Command.RIGHT
