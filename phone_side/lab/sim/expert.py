@@ -118,12 +118,13 @@ def _target_y(g: Group, side: Command, hallway: Hallway) -> float:
 
 
 def expert_run(
-    scenario: Scenario, seed: int
+    scenario: Scenario, seed: int, plan: Command | str = "oracle"
 ) -> tuple[list[tuple[float, float, Command]], Outcome | None]:
-    """The oracle-following expert's path [(x_m, y_m, command)]; rendered tiny, poses matter."""
+    """The expert's path [(x_m, y_m, command)] on `plan` (the oracle's sides unless a Command
+    is given); rendered tiny, poses matter."""
     with HallwaySim(scenario, seed=seed, width=32, height=16) as sim:
         sim.reset()
-        expert = Expert(sim, plan="oracle")
+        expert = Expert(sim, plan=plan)
         path = [(*sim.pose[:2], sim.oracle_command())]
         while True:
             steering, throttle, label = expert.act()

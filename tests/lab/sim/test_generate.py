@@ -11,8 +11,7 @@ import pytest
 
 from phone_side.cli import main
 from phone_side.lab.sim import generate as gen
-from phone_side.lab.sim.expert import Expert
-from phone_side.lab.sim.hallway_sim import HallwaySim
+from phone_side.lab.sim.expert import expert_run
 from phone_side.lab.sim.oracle import obstacle_groups
 from phone_side.lab.sim.scenario import Scenario, load_scenario, parse_scenario
 from shared import Command
@@ -116,15 +115,8 @@ def _things_beside_the_group(doc: dict[str, Any]) -> tuple[Scenario, list[str], 
 
 
 def _expert_passes(scenario: Scenario, side: Command) -> bool:
-    with HallwaySim(scenario, width=32, height=16) as sim:
-        sim.reset(0)
-        expert = Expert(sim, plan=side)
-        while True:
-            steering, throttle, _ = expert.act()
-            result = sim.step(steering, throttle)
-            if result.done:
-                assert result.outcome is not None
-                return result.outcome.success
+    _, outcome = expert_run(scenario, seed=0, plan=side)
+    return outcome is not None and outcome.success
 
 
 def test_cluttered_puts_things_beside_the_group_that_both_routes_pass() -> None:
