@@ -7,7 +7,7 @@ from pathlib import Path
 
 from shared import CodriverError
 
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "default.pt"
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "generalist.pt"
 
 
 class CheckpointError(CodriverError):

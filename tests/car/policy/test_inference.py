@@ -59,19 +59,28 @@ def test_checkpoint_profile_is_applied(tmp_path: Path, tiny_net: PolicyNet) -> N
         policy.act(np.zeros((160, 320, 3), np.uint8))
 
 
-def test_the_shipped_generalist_takes_phone_frames() -> None:
-    from phone_side.car.policy.files import DEFAULT_MODEL_PATH
+def test_the_default_is_the_generalist_and_takes_phone_frames() -> None:
     from phone_side.car.policy.load import load_policy
 
-    policy = load_policy(DEFAULT_MODEL_PATH.with_name("generalist.pt"))
+    policy = load_policy(None)
     assert policy.profile.name == "iphone"
     out = policy.act(np.full((480, 640, 3), 120, np.uint8), Command.LEFT)
     assert out.command is Command.LEFT and -1.0 <= out.steering <= 1.0
 
 
+def test_the_shipped_sim_policy_takes_the_simulators_renders() -> None:
+    from phone_side.car.policy.files import DEFAULT_MODEL_PATH
+    from phone_side.car.policy.load import load_policy
+
+    policy = load_policy(DEFAULT_MODEL_PATH.with_name("sim.pt"))
+    assert policy.profile.name == "sim"
+    out = policy.act(np.full((160, 320, 3), 120, np.uint8), Command.RIGHT)
+    assert out.command is Command.RIGHT and -1.0 <= out.steering <= 1.0
+
+
 def test_missing_default_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     import phone_side.car.policy.load as load
 
-    monkeypatch.setattr(load, "DEFAULT_MODEL_PATH", tmp_path / "default.pt")
+    monkeypatch.setattr(load, "DEFAULT_MODEL_PATH", tmp_path / "generalist.pt")
     with pytest.raises(CheckpointError, match="codriver-car train"):
         load.load_policy(None)
