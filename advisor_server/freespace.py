@@ -59,6 +59,9 @@ class Params:
     floor_chroma_tol: float = 0.035  # chromaticity distance from the floor's
     min_blob_cols: int = 3
     min_blob_rows: int = 3  # an obstacle rises at least this many rows above the floor
+    # The pitch is taken from the hallway's vanishing point where the frame shows it, within
+    # this many degrees of the pitch given: a phone's mount is rarely at the angle typed in.
+    pitch_search_deg: float = 6.0
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -80,6 +83,7 @@ class Analysis:
     left_gap_m: float | None = None
     right_gap_m: float | None = None
     hallway_width_m: float | None = None
+    pitch_down_deg: float | None = None  # the camera pitch the floor was measured with
 
     def explain(self) -> str:
         if self.command is None:
@@ -100,6 +104,9 @@ def analyse(rgb: np.ndarray, params: Params = Params()) -> Analysis:
     boundary, rise = free_space_boundary(not_floor)
     solid = _near_boundary(strong, boundary)
     wallish = _near_boundary(baseboard, boundary)
+    pitch = horizon_pitch_deg(boundary, width, height, params)
+    if pitch is not None:
+        params = dataclasses.replace(params, camera_pitch_down_deg=pitch)
     ground = GroundCamera(width, height, params)
     forward, left, seen = ground.project(boundary)
     at_bottom = boundary >= height - 1
@@ -109,7 +116,9 @@ def analyse(rgb: np.ndarray, params: Params = Params()) -> Analysis:
         spread = (params.hallway_width_max_m - params.hallway_width_m) / 2
         hallway = Hallway(0.0, half, -half, params.max_range_m, 0, (-spread, spread))
     blobs = find_blobs(forward, left, seen, np.where(solid, rise, 0), hallway, params)
-    return decide(blobs, hallway, ground, params)
+    return dataclasses.replace(
+        decide(blobs, hallway, ground, params), pitch_down_deg=params.camera_pitch_down_deg
+    )
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -152,9 +161,11 @@ def non_floor_mask(rgb: np.ndarray, params: Params) -> tuple[np.ndarray, np.ndar
     (another colour, or much darker: obstacles, baseboards; not grout or shading), and of
     baseboard-dark grey pixels (where a wall meets the floor).
 
-    Floor: about as bright as the floor reference or brighter (glare), with its chromaticity.
-    Walls and baseboards are darker, obstacles differ in chromaticity. Grout lines (thin and
-    darker) are closed over; specks of one or two pixels are dropped.
+    Floor: about as bright as one of the floor's looks or brighter (glare), with its
+    chromaticity. A floor has one look or two (a checker's squares, light and dark tiles),
+    each taken from the bottom rows. Walls and baseboards are darker, obstacles differ in
+    chromaticity. Grout lines (thin and darker) are closed over; specks of one or two pixels
+    are dropped.
     """
     red, green, blue = (c.astype(np.float32) for c in cv2.split(np.ascontiguousarray(rgb)))
     total = red + green + blue + 3.0
@@ -163,21 +174,25 @@ def non_floor_mask(rgb: np.ndarray, params: Params) -> tuple[np.ndarray, np.ndar
     chroma_b = blue / total
     height = rgb.shape[0]
     band = slice(height - max(4, height // 8), height)
-    ref_r, ref_b, ref_light = _floor_reference(
-        chroma_r[band], chroma_b[band], light[band], rgb[band]
-    )
-    chroma = np.hypot(chroma_r - ref_r, chroma_b - ref_b)
-    floor_colour = chroma < params.floor_chroma_tol
-    floor = (light > params.floor_light_min * ref_light) & floor_colour
-    # Grout: thin, darker lines of the floor's hue. Closing fills them (and only them: the
-    # fill is limited to darker floor-hued pixels, never an obstacle's colour).
-    grout = floor_colour & (light > GROUT_LIGHT_MIN * ref_light)
+    looks = _floor_looks(chroma_r[band], chroma_b[band], light[band], rgb[band])
+    floor = np.zeros(rgb.shape[:2], bool)
+    grout = np.zeros_like(floor)
+    floor_grey = np.zeros_like(floor)
+    for ref_r, ref_b, ref_light in looks:
+        chroma = np.hypot(chroma_r - ref_r, chroma_b - ref_b)
+        floor_colour = chroma < params.floor_chroma_tol
+        floor |= (light > params.floor_light_min * ref_light) & floor_colour
+        # Grout: thin, darker lines of the floor's hue. Closing fills them (and only them:
+        # the fill is limited to darker floor-hued pixels, never an obstacle's colour).
+        grout |= floor_colour & (light > GROUT_LIGHT_MIN * ref_light)
+        floor_grey |= chroma < 2 * params.floor_chroma_tol
+    darkest = min(look[2] for look in looks)
     closed = cv2.morphologyEx(floor.astype(np.uint8), cv2.MORPH_CLOSE, _GROUT_CLOSE)
     filled = (floor | (closed.astype(bool) & grout)).astype(np.uint8)
     smooth = cv2.morphologyEx(filled, cv2.MORPH_CLOSE, _SQUARE3)
     not_floor = cv2.morphologyEx(1 - smooth, cv2.MORPH_OPEN, _SQUARE3).astype(bool)
     strong = not_floor & ~grout
-    baseboard = (light < BASEBOARD_LIGHT_MAX * ref_light) & (chroma < 2 * params.floor_chroma_tol)
+    baseboard = (light < BASEBOARD_LIGHT_MAX * darkest) & floor_grey
     return not_floor, strong, baseboard
 
 
@@ -185,23 +200,42 @@ GROUT_LIGHT_MIN = 0.4
 BASEBOARD_LIGHT_MAX = 0.45
 _GROUT_CLOSE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))
 _SQUARE3 = np.ones((3, 3), np.uint8)
+TWO_LOOKS_RATIO = 1.25  # a floor's two looks differ at least this much in brightness
+TWO_LOOKS_MIN_SHARE = 0.15  # ... and each covers this share of the bottom rows
 
 
-def _floor_reference(
+def _floor_looks(
     chroma_r: np.ndarray, chroma_b: np.ndarray, light: np.ndarray, img: np.ndarray
-) -> tuple[float, float, float]:
-    """Median chromaticity and brightness of the bottom band's low-saturation pixels (a close
-    obstacle in the band is strongly coloured and left out); every other pixel is enough."""
+) -> list[tuple[float, float, float]]:
+    """The floor's looks in the bottom band: (chromaticity r, b, brightness) of its
+    low-saturation pixels (a close obstacle there is strongly coloured and left out; every
+    other pixel is enough), one look, or two where the pixels split into a darker and a
+    lighter part (Otsu on log brightness) each large enough."""
     sub = (slice(None, None, 2), slice(None, None, 2))
     saturation = cv2.cvtColor(np.ascontiguousarray(img[sub]), cv2.COLOR_RGB2HSV)[..., 1]
     pick = saturation < 90  # of 255
     if pick.sum() < 0.1 * pick.size:
         pick = np.ones_like(pick)
-    return (
-        float(np.median(chroma_r[sub][pick])),
-        float(np.median(chroma_b[sub][pick])),
-        max(float(np.median(light[sub][pick])), 1.0),
-    )
+    r, b, lum = chroma_r[sub][pick], chroma_b[sub][pick], np.maximum(light[sub][pick], 1.0)
+
+    def look(part: np.ndarray) -> tuple[float, float, float]:
+        return float(np.median(r[part])), float(np.median(b[part])), float(np.median(lum[part]))
+
+    everything = np.ones(len(lum), bool)
+    log_light = np.log(lum)
+    lo, hi = np.percentile(log_light, (2, 98))
+    if hi - lo < math.log(TWO_LOOKS_RATIO):
+        return [look(everything)]
+    scaled = np.clip((log_light - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
+    threshold, _ = cv2.threshold(scaled.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    dark = scaled <= threshold
+    share = float(dark.mean())
+    if min(share, 1 - share) < TWO_LOOKS_MIN_SHARE:
+        return [look(everything)]
+    looks = [look(dark), look(~dark)]
+    if looks[1][2] < TWO_LOOKS_RATIO * looks[0][2]:
+        return [look(everything)]
+    return looks
 
 
 def free_space_boundary(not_floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -232,6 +266,76 @@ def _near_boundary(mask: np.ndarray, boundary: np.ndarray) -> np.ndarray:
     for k in range(4):
         result |= mask[np.maximum(lowest - k, 0), columns]
     return result
+
+
+# ---- step 2a: the camera's pitch from the vanishing point -----------------------------------
+
+EDGE_TRIALS = 200
+EDGE_TOL_PX = 1.5
+EDGE_MIN_SHARE = 0.2  # of the frame's columns on the line: a wall's foot, not an obstacle's
+PITCH_TRUSTED_DEG = 2.5  # an estimate this close to the given pitch keeps the given one
+EDGE_SLOPES = (0.08, 3.0)  # |rows per column| of a wall's foot seen from inside the hallway
+
+
+def horizon_pitch_deg(
+    boundary: np.ndarray, width: int, height: int, params: Params
+) -> float | None:
+    """The pitch (degrees down) at which the two walls' feet meet on the horizon: each is a
+    straight boundary line in its half of the frame (RANSAC), the left one rising to the
+    right and the right one to the left; their crossing, the vanishing point, lies on the
+    horizon. None where either line is missing, the crossing is far off centre (the car is
+    turned, or the lines are something else), or the pitch is further than
+    `pitch_search_deg` from the one given."""
+    columns = np.arange(width, dtype=np.float64) + 0.5
+    usable = (boundary > 2) & (boundary < height - 2)
+    rng = np.random.default_rng(0)  # deterministic: the same frame, the same answer
+    least = max(8, round(EDGE_MIN_SHARE * width))
+    left = _edge_line(columns, boundary, usable & (columns < width / 2), -1.0, least, rng)
+    right = _edge_line(columns, boundary, usable & (columns >= width / 2), 1.0, least, rng)
+    if left is None or right is None:
+        return None
+    (slope_l, row0_l), (slope_r, row0_r) = left, right
+    column = (row0_r - row0_l) / (slope_l - slope_r)
+    if not 0.2 * width < column < 0.8 * width:
+        return None
+    row = slope_l * column + row0_l + 0.5 + params.row_offset_px
+    focal_px = (width / 2) / math.tan(math.radians(params.fov_deg) / 2)
+    pitch = math.degrees(math.atan((height / 2 - row) / focal_px))
+    off = abs(pitch - params.camera_pitch_down_deg)
+    if off > params.pitch_search_deg or off < PITCH_TRUSTED_DEG:
+        return None
+    return pitch
+
+
+def _edge_line(
+    columns: np.ndarray,
+    rows: np.ndarray,
+    pick: np.ndarray,
+    sign: float,
+    least: int,
+    rng: np.random.Generator,
+) -> tuple[float, float] | None:
+    """(slope, row at column 0) of the best supported line through the picked boundary
+    points whose slope has `sign`, refitted to its inliers; None with fewer than `least`."""
+    x, y = columns[pick], rows[pick]
+    if len(x) < least:
+        return None
+    pairs = rng.integers(0, len(x), size=(EDGE_TRIALS, 2))
+    dx = x[pairs[:, 1]] - x[pairs[:, 0]]
+    ok = np.abs(dx) > 20
+    pairs, dx = pairs[ok], dx[ok]
+    slopes = (y[pairs[:, 1]] - y[pairs[:, 0]]) / dx
+    ok = (sign * slopes > EDGE_SLOPES[0]) & (sign * slopes < EDGE_SLOPES[1])
+    pairs, slopes = pairs[ok], slopes[ok]
+    if len(slopes) == 0:
+        return None
+    offsets = y[pairs[:, 0]] - slopes * x[pairs[:, 0]]
+    inliers = np.abs(y[None, :] - (slopes[:, None] * x[None, :] + offsets[:, None])) < EDGE_TOL_PX
+    best = int(np.argmax(inliers.sum(axis=1)))
+    if inliers[best].sum() < least:
+        return None
+    slope, offset = np.polyfit(x[inliers[best]], y[inliers[best]], 1)
+    return float(slope), float(offset)
 
 
 # ---- step 2: the hallway frame ---------------------------------------------------------------

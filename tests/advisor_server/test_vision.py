@@ -119,3 +119,46 @@ def test_the_frames_camera_geometry_measures_the_floor() -> None:
     assert asyncio.run(ask(camera)).command is oracle
     measured = analyse(rgb, params).blobs
     assert measured and abs(min(b.ahead_m for b in measured) - truth) < 0.3
+
+
+@pytest.mark.parametrize("pitch_deg", [-10.0, -3.0])
+def test_a_mount_pitched_otherwise_is_measured_from_the_vanishing_point(pitch_deg: float) -> None:
+    """The car says its phone looks 6 degrees down, but the mount tilts it to `pitch_deg`:
+    the walls' feet meet on the horizon, which gives the real pitch, and the cone is put
+    where it is. A mount as given keeps the given pitch."""
+    import dataclasses
+
+    from advisor_server.backends.vision import params_for
+    from advisor_server.freespace import Params
+    from phone_side.lab.sim.hallway_sim import HallwaySim
+    from phone_side.lab.sim.scenario import CameraMount, load_scenario
+
+    given = params_for(Params(), {"hfov_deg": 101.0, "height_m": 0.18, "pitch_deg": -6.0})
+
+    def frame(pitch: float) -> tuple[np.ndarray, float]:
+        scene = dataclasses.replace(load_scenario("S010"), camera=CameraMount(pitch_deg=pitch))
+        with HallwaySim(scene, camera="iphone") as sim:
+            rgb = sim.reset(0)
+            return rgb, 2.46 - (sim.pose[0] + sim.car.half_length_m)  # the cone, ahead
+
+    rgb, truth = frame(pitch_deg)
+    result = analyse(rgb, given)
+    assert result.pitch_down_deg is not None and abs(result.pitch_down_deg + pitch_deg) < 0.5
+    assert result.blobs and abs(min(b.ahead_m for b in result.blobs) - truth) < 0.3
+    assert analyse(frame(-6.0)[0], given).pitch_down_deg == 6.0
+
+
+def test_a_checker_floors_dark_squares_are_floor() -> None:
+    """A floor of two looks (light and dark squares) is floor in both; a wall of another
+    colour above it is not."""
+    from advisor_server.freespace import Params, non_floor_mask
+
+    rgb = np.zeros((160, 320, 3), np.uint8)
+    rgb[:60] = (150, 120, 170)  # a lavender wall
+    rows, cols = np.mgrid[60:160, 0:320]
+    light = ((rows // 20 + cols // 40) % 2).astype(bool)
+    rgb[60:][light] = (190, 190, 185)
+    rgb[60:][~light] = (105, 105, 102)
+    not_floor, _, _ = non_floor_mask(rgb, Params())
+    assert not_floor[:55].mean() > 0.95
+    assert not_floor[65:].mean() < 0.02
