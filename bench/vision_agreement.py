@@ -78,9 +78,9 @@ def measure(
                 r for r in rows
                 if category in (r["category"], "all") and r["lighting"] == lighting
             ]  # fmt: skip
-            frames = sum(r["frames"] for r in picked)
+            seen = sum(r["frames"] for r in picked)
             agree = sum(r["agree"] for r in picked)
-            totals[lighting][category] = round(agree / frames, 3) if frames else None
+            totals[lighting][category] = round(agree / seen, 3) if seen else None
     ms = round(1000 * seconds / max(analysed, 1), 2)
     return {"rows": rows, "totals": totals, "seeds": seeds, "every": every, "ms_per_frame": ms}
 

@@ -109,8 +109,8 @@ class PatchEmbed(nn.Module):
         self.proj = nn.Conv2d(3, cfg.dim, kernel_size=cfg.patch, stride=cfg.patch)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.proj(x)  # (B, 3, H, W) -> (B, D, H/p, W/p)
-        return x.flatten(2).transpose(1, 2)  # (B, N, D), row-major over the grid
+        grid: torch.Tensor = self.proj(x)  # (B, 3, H, W) -> (B, D, H/p, W/p)
+        return grid.flatten(2).transpose(1, 2)  # (B, N, D), row-major over the grid
 
 
 class Attention(nn.Module):

@@ -252,7 +252,8 @@ class Camera:
         mask = np.outer(gy, gx) + 0.9 * np.outer(streak_y, streak_x)
         alpha = np.clip(haze + self.light.glare * mask, 0.0, 0.92)[..., None]
         out = image.astype(np.float32) * (1 - alpha) + 255.0 * alpha
-        return out.astype(np.uint8)
+        glared: np.ndarray = out.astype(np.uint8)
+        return glared
 
 
 def _frustum_matrix(left: float, right: float, bottom: float, top: float) -> tuple[float, ...]:

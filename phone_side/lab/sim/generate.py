@@ -137,9 +137,15 @@ def write_scenes(out: Path, family: str, split: str, seeds: range) -> list[Path]
     return paths
 
 
+def _copied(doc: dict[str, Any]) -> dict[str, Any]:
+    """A deep copy as JSON holds it (tuples become lists, as in a written file)."""
+    copied: dict[str, Any] = json.loads(json.dumps(doc))
+    return copied
+
+
 def mirror(doc: dict[str, Any]) -> dict[str, Any]:
     """The same scene with left and right swapped (y -> -y, sides and yaws mirrored)."""
-    doc = json.loads(json.dumps(doc))
+    doc = _copied(doc)
     for section in doc["hallway"]["sections"]:
         section["center_y_m"] = -section.get("center_y_m", 0.0)
     for door in doc["hallway"].get("doors", []):
@@ -158,7 +164,7 @@ def without_blocking(doc: dict[str, Any]) -> dict[str, Any]:
 
     scenario = parse_scenario(doc, source=doc["name"], default_name=doc["name"])
     blocking = {m.name for g in obstacle_groups(scenario) if g.blocking for m in g.members}
-    doc = json.loads(json.dumps(doc))
+    doc = _copied(doc)
     doc["obstacles"] = [
         o for o, parsed in zip(doc["obstacles"], scenario.obstacles, strict=True)
         if parsed.name not in blocking
