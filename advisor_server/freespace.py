@@ -1,12 +1,13 @@
 """Free-space analysis of one frame: the five chain-of-thought steps done geometrically.
 
-1. Obstacles: the floor is segmented by its colour (a robust reference from the bottom rows:
+1. Obstacles: the floor is segmented by its colour (one or two looks from the bottom rows:
    brightness ratio and brightness-free chromaticity, so dim light does not matter), grout
    lines closed over; per image column the free floor seen from the bottom ends at some row,
    the free-space boundary. Walls and baseboards are darker than the floor, obstacles are
    coloured (or grey and darker): both end the floor.
 2. Position: with the camera's height, pitch and field of view (defaults: the simulator's
-   camera), each boundary point is a point on the floor. The two walls are parallel lines along
+   camera; the pitch checked against the walls' vanishing point), each boundary point is a
+   point on the floor. The two walls are parallel lines along
    the heading through the most boundary points with no floor beyond them (RANSAC, then a joint
    fit with one shared direction); that gives the hallway frame: distance along the hallway
    from the camera and lateral offset from its centre line (left positive). Boundary points
