@@ -79,12 +79,16 @@ def test_the_default_policy_drives_from_a_phone_sized_camera(tmp_path: Path) -> 
     assert drive.stdout is not None
     seen: list[str] = []
     deadline = time.monotonic() + 60
-    for line in drive.stdout:  # the clip ends after 1 s and the car stops: lines keep coming
-        seen.append(line)
-        if "-> fallback" in line or "error" in line or time.monotonic() > deadline:
-            break
-    drive.send_signal(signal.SIGINT)
-    rest, _ = drive.communicate(timeout=30)
+    try:  # the dry-run actuator logs every second, so a line comes at least that often
+        for line in drive.stdout:
+            seen.append(line)
+            if "-> fallback" in line or "error" in line or time.monotonic() > deadline:
+                break
+        drive.send_signal(signal.SIGINT)
+        rest, _ = drive.communicate(timeout=30)
+    finally:
+        if drive.poll() is None:
+            drive.kill()
     log = "".join(seen) + rest
     assert "-> fallback" in log and "error" not in log, log
     assert "dry-run: stopped after" in log
