@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -63,6 +64,7 @@ class Params:
     # The pitch is taken from the hallway's vanishing point where the frame shows it, within
     # this many degrees of the pitch given: a phone's mount is rarely at the angle typed in.
     pitch_search_deg: float = 6.0
+    pitch_trusted_deg: float = 2.5  # an estimate this close to the given pitch keeps it
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -274,7 +276,6 @@ def _near_boundary(mask: np.ndarray, boundary: np.ndarray) -> np.ndarray:
 EDGE_TRIALS = 200
 EDGE_TOL_PX = 1.5
 EDGE_MIN_SHARE = 0.2  # of the frame's columns on the line: a wall's foot, not an obstacle's
-PITCH_TRUSTED_DEG = 2.5  # an estimate this close to the given pitch keeps the given one
 EDGE_SLOPES = (0.08, 3.0)  # |rows per column| of a wall's foot seen from inside the hallway
 
 
@@ -285,8 +286,9 @@ def horizon_pitch_deg(
     straight boundary line in its half of the frame (RANSAC), the left one rising to the
     right and the right one to the left; their crossing, the vanishing point, lies on the
     horizon. None where either line is missing, the crossing is far off centre (the car is
-    turned, or the lines are something else), or the pitch is further than
-    `pitch_search_deg` from the one given."""
+    turned, or the lines are something else), or the pitch is within `pitch_trusted_deg` of
+    the one given (the estimate's own error on frames with an obstacle) or further than
+    `pitch_search_deg` from it."""
     columns = np.arange(width, dtype=np.float64) + 0.5
     usable = (boundary > 2) & (boundary < height - 2)
     rng = np.random.default_rng(0)  # deterministic: the same frame, the same answer
@@ -303,7 +305,7 @@ def horizon_pitch_deg(
     focal_px = (width / 2) / math.tan(math.radians(params.fov_deg) / 2)
     pitch = math.degrees(math.atan((height / 2 - row) / focal_px))
     off = abs(pitch - params.camera_pitch_down_deg)
-    if off > params.pitch_search_deg or off < PITCH_TRUSTED_DEG:
+    if not params.pitch_trusted_deg <= off <= params.pitch_search_deg:
         return None
     return pitch
 
@@ -321,22 +323,42 @@ def _edge_line(
     x, y = columns[pick], rows[pick]
     if len(x) < least:
         return None
-    pairs = rng.integers(0, len(x), size=(EDGE_TRIALS, 2))
-    dx = x[pairs[:, 1]] - x[pairs[:, 0]]
-    ok = np.abs(dx) > 20
-    pairs, dx = pairs[ok], dx[ok]
-    slopes = (y[pairs[:, 1]] - y[pairs[:, 0]]) / dx
-    ok = (sign * slopes > EDGE_SLOPES[0]) & (sign * slopes < EDGE_SLOPES[1])
-    pairs, slopes = pairs[ok], slopes[ok]
+    slopes, offsets = _candidate_lines(
+        x,
+        y,
+        EDGE_TRIALS,
+        20.0,
+        lambda a: (sign * a > EDGE_SLOPES[0]) & (sign * a < EDGE_SLOPES[1]),
+        rng,
+    )
     if len(slopes) == 0:
         return None
-    offsets = y[pairs[:, 0]] - slopes * x[pairs[:, 0]]
     inliers = np.abs(y[None, :] - (slopes[:, None] * x[None, :] + offsets[:, None])) < EDGE_TOL_PX
     best = int(np.argmax(inliers.sum(axis=1)))
     if inliers[best].sum() < least:
         return None
     slope, offset = np.polyfit(x[inliers[best]], y[inliers[best]], 1)
     return float(slope), float(offset)
+
+
+def _candidate_lines(
+    x: np.ndarray,
+    y: np.ndarray,
+    trials: int,
+    min_dx: float,
+    slope_ok: Callable[[np.ndarray], np.ndarray],
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """RANSAC's candidates: (slopes, offsets) of y = slope * x + offset through random pairs
+    of points at least `min_dx` apart whose slope passes `slope_ok`."""
+    pairs = rng.integers(0, len(x), size=(trials, 2))
+    dx = x[pairs[:, 1]] - x[pairs[:, 0]]
+    ok = np.abs(dx) > min_dx
+    pairs, dx = pairs[ok], dx[ok]
+    slopes = (y[pairs[:, 1]] - y[pairs[:, 0]]) / dx
+    ok = slope_ok(slopes)
+    pairs, slopes = pairs[ok], slopes[ok]
+    return slopes, y[pairs[:, 0]] - slopes * x[pairs[:, 0]]
 
 
 # ---- step 2: the hallway frame ---------------------------------------------------------------
@@ -402,16 +424,11 @@ def fit_hallway(
     bins = np.minimum(f / WALL_BIN_M, 1000).astype(np.int64)
     rng = np.random.default_rng(0)  # deterministic: the same frame, the same answer
     tol = RANSAC_TOL_M * (1 + f / 3)
-    pairs = rng.integers(0, len(f), size=(RANSAC_TRIALS, 2))
-    df = f[pairs[:, 1]] - f[pairs[:, 0]]
-    ok = np.abs(df) > 0.3
-    pairs, df = pairs[ok], df[ok]
-    slopes = (y[pairs[:, 1]] - y[pairs[:, 0]]) / df
-    ok = np.abs(slopes) < MAX_WALL_SLOPE
-    pairs, slopes = pairs[ok], slopes[ok]
+    slopes, offsets = _candidate_lines(
+        f, y, RANSAC_TRIALS, 0.3, lambda a: np.abs(a) < MAX_WALL_SLOPE, rng
+    )
     if len(slopes) == 0:
         return None
-    offsets = y[pairs[:, 0]] - slopes * f[pairs[:, 0]]
     residual = y[None, :] - (slopes[:, None] * f[None, :] + offsets[:, None])
     side = np.sign(offsets)[:, None]
     inliers = np.abs(residual) < tol[None, :]
