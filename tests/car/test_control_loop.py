@@ -233,9 +233,13 @@ def test_a_decision_ahead_without_usable_advice_slows_the_car() -> None:
     assert report.decision.throttle == pytest.approx(0.8), "no advisor to wait for"
 
 
-def test_waiting_on_a_slow_advisor_drives_no_farther_than_the_reach_per_answer() -> None:
-    rig = Rig(DECISION, wait_throttle_scale=1.0, advice_reach_m=2.0, full_throttle_speed_mps=1.0,
-              max_age_s=12.0)  # fmt: skip
+@pytest.mark.parametrize(("advice_reach_m", "wait_reach_m"), [(2.0, 3.0), (3.0, 2.0)])
+def test_waiting_on_a_slow_advisor_drives_no_farther_than_the_reach_per_answer(
+    advice_reach_m: float, wait_reach_m: float
+) -> None:
+    """The nearer of the two reaches caps the creep: 2 m per answer's time here."""
+    rig = Rig(DECISION, wait_throttle_scale=1.0, advice_reach_m=advice_reach_m,
+              wait_reach_m=wait_reach_m, full_throttle_speed_mps=1.0, max_age_s=12.0)  # fmt: skip
     before = rig.tick()  # no answer yet: it may take up to max age, 2 m per 12 s
     assert before.decision.throttle == pytest.approx(2.0 / 12.0, rel=0.01)
     rig.clock.advance_s(8.0)  # the first answer takes 8 s
@@ -244,6 +248,25 @@ def test_waiting_on_a_slow_advisor_drives_no_farther_than_the_reach_per_answer()
     report = rig.tick()  # the answer is passed already: waiting for the next
     assert report.decision.mode is Mode.FALLBACK
     assert report.decision.throttle == pytest.approx(0.25, rel=0.01)  # 2 m per 8 s at 1 m/s
+
+
+@pytest.mark.parametrize("hold_m", [0.0, 0.3])
+def test_a_decision_seen_stays_ahead_for_the_hold(hold_m: float) -> None:
+    """The class head flickers near a decision: within the hold, a tick that sees none still
+    creeps as for the decision; past it, the car drives on at speed."""
+    rig = Rig(DECISION, decision_hold_m=hold_m, wait_throttle_scale=0.25, max_age_s=2.0,
+              full_throttle_speed_mps=1.0)  # fmt: skip
+    assert rig.tick().decision.waiting
+    seen_m = rig.loop.odometer.distance_m()
+    rig.policy.probs = NO_DECISION
+    flicker = rig.tick().decision
+    assert flicker.decision_ahead is (hold_m > 0) and flicker.waiting is (hold_m > 0)
+    assert flicker.throttle == pytest.approx(0.2 if hold_m else 0.8)
+    ticks = 0
+    while rig.tick().decision.decision_ahead and ticks < 300:
+        ticks += 1
+    driven_m = rig.loop.odometer.distance_m() - seen_m
+    assert hold_m <= driven_m < hold_m + 0.06  # within two ticks at full speed
 
 
 def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
