@@ -221,7 +221,6 @@ class ControlLoop:
         self._idle_advise_ns = max(self._advise_ns, round(1e9 / settings.idle_advise_hz))
         self._telemetry_ns = round(1e9 / settings.telemetry_hz)
         self._last_advised_ns: int | None = None  # when the last frame went to the advisor
-        self._ahead_seen_m: float | None = None  # odometer where the class head last saw one
         self._next_telemetry_ns = 0
         self._seq = 0
         self._last_sent_index = -1
@@ -239,7 +238,6 @@ class ControlLoop:
         """Start a new episode: forget the instruction in use and the frames sent (answers to
         them are then unknown), keep the frame sequence increasing, keep latched stops."""
         self.cache.clear()
-        self._ahead_seen_m = None
         self.rate.reset()
         self._last_sent_index = -1
         self._last_reported_index = -1
@@ -299,7 +297,7 @@ class ControlLoop:
             action = self.policy.act(frame.image_rgb, instruction)
         t_policy_ns = time.perf_counter_ns()
         mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
-        ahead = self._decision_ahead(action, inputs.odometer_m)
+        ahead = decision_ahead(action, self.settings.decision_threshold)
         # Waiting is for advice that can come: a car without an advisor drives on its own head.
         waiting = ahead and mode is Mode.FALLBACK and self.link is not None and self._advise_ns > 0
         steering, throttle, command = action.steering, action.throttle, action.command
@@ -327,16 +325,6 @@ class ControlLoop:
             mode, steering, throttle, command, decision_ahead=ahead, waiting=waiting
         )
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
-
-    def _decision_ahead(self, action: Action, odometer_m: float) -> bool:
-        """The class head sees a decision ahead, or saw one less than the hold ago (metres
-        driven): near a decision it flickers, and between its sightings the car would drive on
-        at speed towards the obstacle it has no advice for."""
-        if decision_ahead(action, self.settings.decision_threshold):
-            self._ahead_seen_m = odometer_m
-            return True
-        seen_m = self._ahead_seen_m
-        return seen_m is not None and odometer_m - seen_m < self.settings.decision_hold_m
 
     def _waiting_throttle(self) -> float:
         """The most throttle while waiting for advice: slow enough that a frame taken now is

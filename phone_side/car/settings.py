@@ -44,18 +44,13 @@ class DriveSettings:
         "frame", unit="m", flag="--advice-reach",
     )  # fmt: skip
     wait_reach_m: float = setting(
-        2.0, "waiting for advice, the car drives no farther than this (nor than --advice-reach) "
+        1.0, "waiting for advice, the car drives no farther than this (nor than --advice-reach) "
         "in one answer's time: the nearer the decision when its answer comes, the less room to "
         "carry it out", unit="m", flag="--wait-reach",
     )  # fmt: skip
     decision_threshold: float = setting(
         0.5, "a decision is ahead when the policy's class head gives LEFT + RIGHT this much",
         metavar="P",
-    )  # fmt: skip
-    decision_hold_m: float = setting(
-        0.0, "a decision seen ahead stays ahead until the car has driven this far with the "
-        "class head seeing none (it flickers near a decision: without a hold the car drives on "
-        "at speed between its sightings)", unit="m", flag="--decision-hold",
     )  # fmt: skip
     middle_ahead: MiddleAhead = setting(
         "keep-side", "an advisor's MIDDLE while the policy sees a decision ahead: keep-side "
@@ -120,8 +115,6 @@ class DriveSettings:
             raise ValueError("--advice-reach, --wait-reach and --full-throttle-speed must be > 0")
         if not 0.0 < self.decision_threshold <= 1.0:
             raise ValueError("--decision-threshold must be in (0, 1]")
-        if not self.decision_hold_m >= 0:
-            raise ValueError("--decision-hold must be >= 0 m")
         if not 0.0 <= self.next_agreement <= 1.0:
             raise ValueError("--next-agreement must be in [0, 1]")
         if not 0.0 <= self.wait_throttle_scale <= 1.0:

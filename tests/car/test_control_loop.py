@@ -250,25 +250,6 @@ def test_waiting_on_a_slow_advisor_drives_no_farther_than_the_reach_per_answer(
     assert report.decision.throttle == pytest.approx(0.25, rel=0.01)  # 2 m per 8 s at 1 m/s
 
 
-@pytest.mark.parametrize("hold_m", [0.0, 0.3])
-def test_a_decision_seen_stays_ahead_for_the_hold(hold_m: float) -> None:
-    """The class head flickers near a decision: within the hold, a tick that sees none still
-    creeps as for the decision; past it, the car drives on at speed."""
-    rig = Rig(DECISION, decision_hold_m=hold_m, wait_throttle_scale=0.25, max_age_s=2.0,
-              full_throttle_speed_mps=1.0)  # fmt: skip
-    assert rig.tick().decision.waiting
-    seen_m = rig.loop.odometer.distance_m()
-    rig.policy.probs = NO_DECISION
-    flicker = rig.tick().decision
-    assert flicker.decision_ahead is (hold_m > 0) and flicker.waiting is (hold_m > 0)
-    assert flicker.throttle == pytest.approx(0.2 if hold_m else 0.8)
-    ticks = 0
-    while rig.tick().decision.decision_ahead and ticks < 300:
-        ticks += 1
-    driven_m = rig.loop.odometer.distance_m() - seen_m
-    assert hold_m <= driven_m < hold_m + 0.06  # within two ticks at full speed
-
-
 def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
     rig = Rig(DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0)  # dead reckoning
     rig.tick()
