@@ -25,7 +25,8 @@ GENERALIZATION_SCENES = (
 # seeds, and reported on the test ones (zigzag, seeds from --seed); scenes and seeds disjoint.
 VAL_SCENARIOS = ("S011", "S110")
 VAL_SEED0 = 100
-# (wait throttle scale, advice reach m): the candidates for the car's defaults
+# (wait throttle scale, wait reach m): the candidates for the car's defaults (the wait reach
+# was chosen again on the generalization suite's validation split: docs/results.md)
 WAIT_CANDIDATES = ((0.25, 2.0), (0.25, 1.0), (0.5, 1.0))
 # What an advisor's MIDDLE does while a decision is ahead, tried with misreadings in runs.
 MIDDLE_AHEAD_CANDIDATES = ("keep-side", "follow")
@@ -118,7 +119,7 @@ def paper_suite(args: argparse.Namespace) -> list[Batch]:
 def tuning_suite(args: argparse.Namespace) -> list[Batch]:
     """The car's settings for slow advice, chosen on one split and reported on the other.
 
-    `--split val`: each candidate wait scale and advice reach on S011 and S110 at 8 s latency
+    `--split val`: each candidate wait scale and wait reach on S011 and S110 at 8 s latency
     (--latency, if given), and each `--middle-ahead` with a fifth of the answers wrong in runs
     of 1 s at no latency, and each next-decision candidate on zagzig at 8 s, with and without
     those misreadings, seeds from 100. `--split test`: the car's defaults on zigzag at 0,
@@ -130,9 +131,9 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
         seeds = tuple(range(VAL_SEED0 + args.seed, VAL_SEED0 + args.seed + args.trials))
         return [
             replace(_batch(
-                f"{scenario} {backend} latency {latency_s:g}s wait {scale:g} reach {reach_m:g}m",
+                f"{scenario} {backend} latency {latency_s:g}s wait {scale:g} creep {reach_m:g}m",
                 replace(_base(args, scenario), latency_s=latency_s).drive(
-                    wait_throttle_scale=scale, advice_reach_m=reach_m,
+                    wait_throttle_scale=scale, wait_reach_m=reach_m,
                     max_age_s=usable_max_age_s(latency_s),
                 ),
                 backend, args,
