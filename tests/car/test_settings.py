@@ -66,7 +66,10 @@ def test_a_given_flag_reaches_drive_and_eval_alike() -> None:
 
 
 def test_out_of_range_values_are_refused_with_the_flag_named() -> None:
-    cases: list[tuple[str, Any]] = [("max_age_s", 0.0), ("jpeg_quality", 0), ("threads", 0)]
+    cases: list[tuple[str, Any]] = [
+        ("max_age_s", 0.0), ("jpeg_quality", 0), ("threads", 0), ("wait_reach_m", 0.0),
+        ("wait_reach_m", float("nan")),
+    ]  # fmt: skip
     for name, value in cases:
         flag = next(item.flag for item in declared(DriveSettings) if item.name == name)
         with pytest.raises(ValueError, match=flag):
