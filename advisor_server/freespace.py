@@ -22,6 +22,8 @@
    them, for the first blocking group within `lookahead_m` of the car's front.
 5. LEFT or RIGHT for the wider gap (near ties go RIGHT, as the simulator's oracle does);
    MIDDLE when nothing blocks within the look-ahead. The confidence grows with the difference.
+   A side holds until the car is past its group: the group's far side (its depth guessed from
+   its width), the car's length and a margin.
 
 The camera defaults are the simulator's (90 degree horizontal FOV, 0.18 m high, 6 degrees
 down, 0.025 m behind the front bumper); a real car sets its own in `Params`.
@@ -55,6 +57,8 @@ class Params:
     wall_margin_m: float = 0.1  # boundary points this far inside a wall are obstacles
     corridor_half_m: float = 0.2  # the car's path: +-0.2 m of the centre line
     lookahead_m: float = 4.0  # from the car's front
+    car_length_m: float = 0.35  # how far past a group's far edge its front goes before it is passed
+    passed_margin_m: float = 0.3  # ... and this much more: a group's depth is only a guess
     group_gap_m: float = 0.6
     tie_margin_m: float = 0.15  # a left gap must be this much wider to beat the right
     floor_light_min: float = 0.84  # darker than this (relative to the floor) is not floor
@@ -87,6 +91,9 @@ class Analysis:
     right_gap_m: float | None = None
     hallway_width_m: float | None = None
     pitch_down_deg: float | None = None  # the camera pitch the floor was measured with
+    # LEFT / RIGHT: metres from the capture until the car's rear is past the group decided on
+    # (the answer's valid_for_m, so a late answer holds through the group it is about)
+    holds_for_m: float | None = None
 
     def explain(self) -> str:
         if self.command is None:
@@ -544,13 +551,12 @@ def decide(blobs: list[Blob], hallway: Hallway, ground: GroundCamera, params: Pa
     groups: list[list[Blob]] = []
     group_far = -math.inf
     for blob in near:
-        depth = min(max(blob.y_hi_m - blob.y_lo_m, 0.1), 0.5)
         if groups and blob.ahead_m < group_far + params.group_gap_m:
             groups[-1].append(blob)
-            group_far = max(group_far, blob.ahead_m + depth)
+            group_far = max(group_far, _far_m(blob))
         else:
             groups.append([blob])
-            group_far = blob.ahead_m + depth
+            group_far = _far_m(blob)
     c = params.corridor_half_m
     for group in groups:
         lo_c, hi_c = hallway.center_spread_m[0] - c, hallway.center_spread_m[1] + c
@@ -575,10 +581,18 @@ def decide(blobs: list[Blob], hallway: Hallway, ground: GroundCamera, params: Pa
         right = max((hi - lo for lo, hi in gaps if hi <= block_lo), default=0.0)
         command = Command.LEFT if left > right + params.tie_margin_m else Command.RIGHT
         confidence = min(1.0, abs(left - right) / max(left + right, 1e-6))
+        passed = max(map(_far_m, group)) + params.car_length_m + params.passed_margin_m
         return Analysis(
-            command, round(confidence, 3), None, tuple(blobs), left, right, round(width_m, 3)
-        )
+            command, round(confidence, 3), None, tuple(blobs), left, right, round(width_m, 3),
+            holds_for_m=round(passed, 3),
+        )  # fmt: skip
     return Analysis(Command.MIDDLE, 0.5, None, tuple(blobs), None, None, round(width_m, 3))
+
+
+def _far_m(blob: Blob) -> float:
+    """How far ahead a blob's far side is: the camera sees only its front, so its depth is
+    taken as its width, within 0.1-0.5 m."""
+    return blob.ahead_m + min(max(blob.y_hi_m - blob.y_lo_m, 0.1), 0.5)
 
 
 def _view_interval(hallway: Hallway, ground: GroundCamera, along_m: float) -> tuple[float, float]:

@@ -3,7 +3,9 @@
 The embedded default: no model, no GPU, about 2 ms a frame, and a fallback when the
 model is down. Runs on worker threads (OpenCV releases the GIL). The floor is measured with
 the camera geometry the frame carries (field of view, height, pitch); a frame without one is
-taken to come from the simulator's own camera (freespace.Params' defaults).
+taken to come from the simulator's own camera (freespace.Params' defaults). A LEFT or RIGHT
+says how far it holds (`valid_for_m`: until the car is past the group it is about, measured
+on the floor), so the car keeps a late answer through that group and not past it.
 """
 
 from __future__ import annotations
@@ -28,7 +30,10 @@ class VisionBackend:
     async def advise(self, request: AdviceRequest) -> Advice:
         params = params_for(self._params, request.camera)
         result = await self._threads.run(lambda: analyse(request.rgb, params))
-        return Advice(result.command, result.explain(), result.reason, result.confidence)
+        return Advice(
+            result.command, result.explain(), result.reason, result.confidence,
+            valid_for_m=result.holds_for_m,
+        )  # fmt: skip
 
     async def ready(self) -> bool:
         return True

@@ -48,6 +48,23 @@ def test_backend_wraps_the_analysis(sim_frames: list[LabelledFrame]) -> None:
 
     advice = asyncio.run(ask())
     assert advice.text  # the geometric chain of thought, in words
+    assert advice.valid_for_m == analyse(decode_jpeg(encode_jpeg(rgb, 85))).holds_for_m
+
+
+def test_a_side_holds_until_its_group_is_passed(sim_frames: list[LabelledFrame]) -> None:
+    """A LEFT / RIGHT says how far it holds, near the oracle's span (its group's far edge and
+    the car's length, measured on the floor); a MIDDLE leaves it to the car."""
+    spans = [
+        (frame.valid_for_m, result.holds_for_m)
+        for frame in sim_frames
+        if frame.category == "decide" and (result := analyse(frame.rgb)).command is frame.command
+    ]
+    assert len(spans) >= 20
+    errors = np.array([held - truth for truth, held in spans if held is not None])
+    assert len(errors) == len(spans)
+    assert np.abs(errors).max() < 0.4 and -0.1 < np.median(errors) < 0.3
+    middle = [analyse(f.rgb) for f in sim_frames if f.category == "middle"]
+    assert all(r.holds_for_m is None for r in middle if r.command is Command.MIDDLE)
 
 
 def test_blank_and_noise_frames_do_not_crash() -> None:

@@ -28,6 +28,7 @@ class LabelledFrame:
     category: str  # decide | middle | other
     command: Command  # the oracle's
     rgb: np.ndarray  # (H, W, 3) uint8 as the rig renders it, after the wire's JPEG
+    valid_for_m: float = 0.0  # how far the oracle's command holds from here (its answer's)
 
 
 def oracle_frames(
@@ -64,4 +65,5 @@ def oracle_frames(
             else:
                 continue
             rgb = decode_jpeg(encode_jpeg(result.image, jpeg_quality))
-            yield LabelledFrame(category, sim.oracle_command(), rgb)
+            span = float(sim.frame_meta()["oracle_valid_for_m"])
+            yield LabelledFrame(category, sim.oracle_command(), rgb, span)
