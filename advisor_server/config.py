@@ -98,6 +98,10 @@ class ServerConfig:
     max_inflight: int = setting(1, "requests per vehicle at once (K > 1 pipelines)", metavar="K")
     max_concurrency: int = setting(8, "requests at once over all vehicles", metavar="N")
     timeout_s: float = setting(30.0, "per-frame budget", unit="s")
+    answer_delay_s: float = setting(
+        0.0, "load tests: each answer takes this much longer, holding its slot (a stand-in for "
+        "a VLM's time; 0: none)", unit="s",
+    )  # fmt: skip
     prompt: str = setting(
         "cot", "naive, cot, or a template file ($context, $options, $$)", metavar="naive|cot|FILE"
     )
@@ -135,6 +139,8 @@ class ServerConfig:
             raise ConfigError("--max-concurrency must be in 1..4096")
         if not 0.0 < self.timeout_s <= 3600.0:
             raise ConfigError("--timeout must be in (0, 3600] seconds")
+        if not 0.0 <= self.answer_delay_s < self.timeout_s:
+            raise ConfigError("--answer-delay must be >= 0 s and below --timeout")
         if self.token is not None and len(self.token) < 8:
             raise ConfigError("--token must be at least 8 characters")
         if not 1 <= self.max_vehicles <= 100_000:

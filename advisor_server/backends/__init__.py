@@ -13,6 +13,15 @@ __all__ = ["Advice", "AdviceRequest", "Backend", "BackendError", "make_backend"]
 
 
 def make_backend(config: ServerConfig) -> Backend:
+    backend = _backend(config)
+    if config.answer_delay_s > 0:
+        from advisor_server.backends.delayed import DelayedBackend
+
+        return DelayedBackend(backend, config.answer_delay_s)
+    return backend
+
+
+def _backend(config: ServerConfig) -> Backend:
     if config.backend == "oracle":
         from advisor_server.backends.oracle import OracleBackend
 

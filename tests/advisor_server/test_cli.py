@@ -70,6 +70,9 @@ def test_config_file_then_flags_win(tmp_path: Path, monkeypatch: pytest.MonkeyPa
         ["--backend", "transformers"],  # needs --model-dir
         ["--token", "short"],
         ["--prompt", "/no/such/prompt.txt"],
+        ["--answer-delay", "-1"],
+        ["--answer-delay", "nan"],
+        ["--answer-delay", "30"],  # not below --timeout (30 s): every answer would time out
     ],
 )
 def test_bad_settings_are_config_errors(argv: list[str]) -> None:

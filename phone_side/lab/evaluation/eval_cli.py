@@ -36,7 +36,10 @@ SERVER_FLAGS = (
     ("--model-dir", "DIR", "transformers: the model directory"),
     ("--prompt", "naive|cot|FILE", "the prompt"),
     ("--max-tokens", "N", "answer length limit"),
-)
+    ("--max-inflight", "K", "requests per vehicle at once (the server's; its default: 1)"),
+    ("--answer-delay", "S", "load tests: each answer takes this much longer (--latency-source "
+     "paced)"),
+)  # fmt: skip
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

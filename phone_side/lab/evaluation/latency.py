@@ -22,7 +22,9 @@ class LatencyGate:
     The latency: `latency_s` for every frame; with `latency_p90_s`, drawn per frame from a
     lognormal with median `latency_s` and that 90th percentile (VLM answer times have a long
     tail); with `measured`, the advisor's real wall time from send to answer, counted as
-    simulation time (what this machine's model really costs).
+    simulation time (what this machine's model really costs). `paced` (measured, with the
+    simulation held to the wall clock's pace by its driver) never waits: an unanswered frame
+    is not due yet, so frames go on being sent while others are in flight, as on a car.
 
     `error_rate` flips a delivered command to one of the other two at random, to model an
     unreliable VLM. Answers with no command (nil) are never flipped. With `error_run_s` the
@@ -38,6 +40,7 @@ class LatencyGate:
         *,
         latency_p90_s: float | None = None,
         measured: bool = False,
+        paced: bool = False,
         error_rate: float = 0.0,
         error_run_s: float = 0.0,
         seed: int = 0,
@@ -53,7 +56,8 @@ class LatencyGate:
             raise ValueError("error_run_s must be >= 0")
         self.latency_ns = round(latency_s * 1e9)
         self._sigma = math.log(latency_p90_s / latency_s) / Z90 if latency_p90_s else 0.0
-        self.measured = measured
+        self.measured = measured or paced
+        self.paced = paced
         self.error_rate = error_rate
         self.error_run_s = error_run_s
         self._chain_t_ns: int | None = None  # capture time the run chain last moved to
@@ -105,9 +109,17 @@ class LatencyGate:
         due: list[Instruction] = []
         with self._changed:
             for key in sorted(self._awaited):
-                if key[1] + self._latency_so_far_ns(key) > now_ns:
+                so_far_ns = self._latency_so_far_ns(key)
+                if key[1] + so_far_ns > now_ns:
                     continue
-                answer = self._await(key)
+                if not self.paced:
+                    answer = self._await(key)
+                elif self._awaited[key] is not None:
+                    answer = self._answer(key)
+                elif so_far_ns < self.wait_timeout_s * 1e9:
+                    continue  # in flight: the answer's real time is not over yet
+                else:
+                    answer = None
                 if answer is not None and key[1] + self._latency_ns[key] > now_ns:
                     continue  # measured: its real time came out longer than now
                 del self._awaited[key]
@@ -153,6 +165,9 @@ class LatencyGate:
             if remaining <= 0:
                 return None
             self._changed.wait(remaining)
+        return self._answer(key)
+
+    def _answer(self, key: tuple[int, int]) -> Instruction | None:
         answer = self._awaited[key]
         return answer if isinstance(answer, Instruction) else None
 

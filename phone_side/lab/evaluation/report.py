@@ -13,7 +13,7 @@ from phone_side.lab.evaluation.suite import Batch
 
 HEADER = (
     "setting", "success", "95 % CI", "outcomes", "mean time s", "advised", "age p50/p90 s",
-    "frames/s",
+    "frames/s", "answered",
 )  # fmt: skip
 
 
@@ -32,6 +32,7 @@ def rows(batches: Sequence[Batch], summaries: Sequence[Summary]) -> list[tuple[s
                 f"{summary.advised_share:.0%}",
                 ages,
                 "-" if summary.frames_per_s is None else f"{summary.frames_per_s:.1f}",
+                "-" if summary.answered_share is None else f"{summary.answered_share:.0%}",
             )
         )
     return table

@@ -10,7 +10,7 @@ from phone_side.car.settings import DriveSettings
 from shared import DEFAULT_PREFIX, declared, setting
 
 AdvisorKind = Literal["none", "server", "fixed"]
-LatencySource = Literal["model", "measured"]
+LatencySource = Literal["model", "measured", "paced"]
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,9 @@ class TrialSettings:
     )  # fmt: skip
     latency_source: LatencySource = setting(
         "model", "model: --latency (and --latency-p90) in simulation time; measured: the "
-        "advisor's real time from send to answer, counted as simulation time",
+        "advisor's real time from send to answer, counted as simulation time; paced: that, "
+        "with the simulation held to the wall clock's pace, so the server carries the car's "
+        "real load (a load test: one worker per core)",
     )  # fmt: skip
     error_rate: float = setting(0.0, "chance an answer is flipped to a wrong one", metavar="P")
     error_run_s: float = setting(
@@ -54,7 +56,7 @@ class TrialSettings:
             return f"{self.scenario} policy alone"
         if self.advisor == "fixed":
             return f"{self.scenario} instructed {self.fixed_command}"
-        latency = "measured" if self.latency_source == "measured" else f"{self.latency_s:g} s"
+        latency = self.latency_source if self.latency_source != "model" else f"{self.latency_s:g} s"
         if self.latency_p90_s is not None and self.latency_source == "model":
             latency += f" (p90 {self.latency_p90_s:g} s)"
         return (

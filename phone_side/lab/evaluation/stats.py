@@ -39,6 +39,8 @@ class TrialResult:
     advised_ticks: int  # ticks driven with a fresh instruction in use
     instruction_ages_s: tuple[float, ...] = field(default=())  # age at each advised tick
     frames_sent: int | None = None  # to the advisor: the load the car puts on it (None: not kept)
+    frames_answered: int | None = None  # answers the car got (the rest superseded or lost)
+    wall_s: float | None = None  # wall-clock seconds the episode took (paced: ~ time_s)
 
     @property
     def success(self) -> bool:
@@ -56,6 +58,7 @@ class Summary:
     advised_share: float  # advised ticks / all ticks
     age_s: dict[str, float] | None  # p50 / p90 / max of instruction age while advised
     frames_per_s: float | None = None  # sent to the advisor per second driven (None: not kept)
+    answered_share: float | None = None  # of the frames sent, answered (None: not kept)
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -68,6 +71,7 @@ class Summary:
             "advised_share": self.advised_share,
             "age_s": self.age_s,
             "frames_per_s": self.frames_per_s,
+            "answered_share": self.answered_share,
         }
 
 
@@ -89,6 +93,12 @@ def summarize(results: Sequence[TrialResult]) -> Summary:
         if driven_s > 0 and None not in sent
         else None
     )
+    answered = [result.frames_answered for result in results]
+    answered_share = (
+        sum(n for n in answered if n is not None) / sum(n for n in sent if n is not None)
+        if None not in answered and None not in sent and any(sent)
+        else None
+    )
     return Summary(
         trials=len(results),
         successes=successes,
@@ -101,6 +111,7 @@ def summarize(results: Sequence[TrialResult]) -> Summary:
         if ages
         else None,
         frames_per_s=frames_per_s,
+        answered_share=answered_share,
     )
 
 

@@ -44,6 +44,7 @@ class Driver:
         self.clock = ManualClock()
         driving = settings.driving
         self.tick_ns = round(1e9 / driving.rate_hz)
+        self.paced = settings.latency_source == "paced"
         scenario = load_scenario(settings.scenario)
         self.scenario = scenario
         self.max_ticks = int((scenario.timeout_s + 1.0) * driving.rate_hz)
@@ -63,6 +64,7 @@ class Driver:
                 settings.latency_s,
                 latency_p90_s=settings.latency_p90_s,
                 measured=settings.latency_source == "measured",
+                paced=settings.latency_source == "paced",
                 error_rate=settings.error_rate,
                 error_run_s=settings.error_run_s,
             )
@@ -93,8 +95,10 @@ class Driver:
             self.gate.clear(seed)
         ticks = advised = 0
         frames_before = self.loop.frames_offered
+        answers_before = self.gate.delivered if self.gate is not None else 0
         ages: list[float] = []
         t_start_ns = self.clock.now_ns()
+        wall_start_ns = time.monotonic_ns()
         while not self.platform.done and ticks < self.max_ticks:
             report = self.loop.tick()
             ticks += 1
@@ -105,6 +109,10 @@ class Driver:
             if on_tick is not None:
                 on_tick(report)
             self.clock.advance_ns(self.tick_ns)
+            if self.paced:  # never ahead of the wall clock (a slow machine falls behind it)
+                ahead_ns = self.clock.now_ns() - t_start_ns - (time.monotonic_ns() - wall_start_ns)
+                if ahead_ns > 0:
+                    time.sleep(ahead_ns / 1e9)
         outcome = self.platform.outcome
         return TrialResult(
             seed=seed,
@@ -115,6 +123,8 @@ class Driver:
             advised_ticks=advised,
             instruction_ages_s=tuple(ages),
             frames_sent=self.loop.frames_offered - frames_before,
+            frames_answered=self.gate.delivered - answers_before if self.gate else None,
+            wall_s=round((time.monotonic_ns() - wall_start_ns) / 1e9, 3),
         )
 
     def close(self) -> None:

@@ -41,6 +41,30 @@ def test_advice_is_never_applied_before_capture_plus_latency(random_policy: Path
         assert result.advised_ticks <= result.ticks - round(latency_s * 30)
 
 
+def test_a_paced_trial_puts_the_cars_real_load_on_a_slow_server(random_policy: Path) -> None:
+    """Paced, the simulation keeps to the wall clock and a server whose answers take 0.3 s, one
+    at a time per vehicle, answers fewer frames than the car sends (it keeps only the newest),
+    each at least 0.3 s old when used."""
+    endpoint = free_local_endpoint()
+    settings = TrialSettings(
+        scenario="S010", advisor="server", latency_source="paced",
+        driving=DriveSettings(max_age_s=2.0, policy=str(random_policy)),
+    )  # fmt: skip
+    car = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(endpoint,))
+    server = ["--backend", "oracle", "--listen", endpoint, "--http", "off",
+              "--answer-delay", "0.3", "--max-inflight", "1"]  # fmt: skip
+    with (
+        ServerProcess(server),
+        open_session(car) as session,
+        Driver(settings, vehicle="paced-check", session=session) as driver,
+    ):
+        result = driver.run(0)
+    assert result.wall_s is not None and result.wall_s >= 0.95 * result.time_s
+    assert result.frames_sent is not None and result.frames_answered is not None
+    assert 0 < result.frames_answered < result.frames_sent
+    assert result.instruction_ages_s and min(result.instruction_ages_s) >= 0.3
+
+
 def test_eval_cli_runs_seeded_trials_in_parallel_and_writes_json(
     random_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

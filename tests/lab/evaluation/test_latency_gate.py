@@ -181,6 +181,24 @@ def test_a_measured_latency_is_the_advisors_real_time() -> None:
     assert answer.command is Command.RIGHT and 0.28 < latency_s < 1.0
 
 
+def test_a_paced_gate_never_waits_and_releases_an_answer_after_its_real_time() -> None:
+    """Paced (the simulation held to the wall clock), a frame in flight is not due yet: the
+    car goes on sending; its answer is used once the clock passes capture + its real time."""
+    gate = LatencyGate(0.0, paced=True, wait_timeout_s=0.5)
+    gate.sent(1, 0)
+    started = time.monotonic()
+    assert gate.release(10**12) == []  # in flight, however late the clock: no wait
+    assert time.monotonic() - started < 0.2 and gate.pending == 1 and gate.lost == 0
+    time.sleep(0.1)
+    gate.arrived(_answer(1, 0, Command.RIGHT))
+    assert gate.release(50 * MS) == []  # answered after >= 0.1 s: not due at 0.05 s
+    (answer,) = gate.release(10**12)
+    assert answer.command is Command.RIGHT and 0.09 < gate.latencies_s[0] < 1.0
+    gate.sent(2, 0)
+    time.sleep(0.6)
+    assert gate.release(10**12) == [] and gate.lost == 1  # never answered: lost after the timeout
+
+
 def test_frames_a_newer_answer_overtook_are_dropped_without_a_wait() -> None:
     gate = LatencyGate(0.1, wait_timeout_s=30.0)
     for seq in (1, 2, 3):

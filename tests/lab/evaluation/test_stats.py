@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from phone_side.lab.evaluation.stats import TrialResult, summarize, wilson_interval
@@ -44,3 +46,6 @@ def test_summary_gives_the_load_on_the_advisor_per_second_driven() -> None:
         TrialResult(1, "collision", "bin#1", 5.0, 150, 150, frames_sent=20),
     ]
     assert summarize(results).frames_per_s == pytest.approx(120 / 15.0)
+    assert summarize(results).answered_share is None, "no answer count kept: none given"
+    answered = [replace(results[0], frames_answered=30), replace(results[1], frames_answered=6)]
+    assert summarize(answered).answered_share == pytest.approx(36 / 120)
