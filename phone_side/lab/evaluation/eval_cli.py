@@ -37,6 +37,7 @@ SERVER_FLAGS = (
     ("--prompt", "naive|cot|FILE", "the prompt"),
     ("--max-tokens", "N", "answer length limit"),
     ("--max-inflight", "K", "requests per vehicle at once (the server's; its default: 1)"),
+    ("--max-concurrency", "N", "requests at once over all vehicles (the server's; 8)"),
     ("--answer-delay", "S", "load tests: each answer takes this much longer (--latency-source "
      "paced)"),
 )  # fmt: skip
