@@ -2,7 +2,9 @@
 
 Each answer takes `delay_s` longer than the backend under it, and holds the server's
 concurrency slot the whole time, as a model's 2-8 s would: what a car's frames then cost the
-server (queueing, frames superseded) is measured, not modelled on the car's side.
+server (queueing, frames superseded) is measured, not modelled on the car's side. Only the
+four calls of `Backend` pass through: a model server's health reasons do not (load tests run
+the oracle or vision backend).
 """
 
 from __future__ import annotations
