@@ -64,7 +64,7 @@ class Driver:
                 settings.latency_s,
                 latency_p90_s=settings.latency_p90_s,
                 measured=settings.latency_source == "measured",
-                paced=settings.latency_source == "paced",
+                paced=self.paced,
                 error_rate=settings.error_rate,
                 error_run_s=settings.error_run_s,
             )
