@@ -209,7 +209,7 @@ class ControlLoop:
         self.cache = InstructionCache(
             vehicle, clock, max_age_s=settings.max_age_s, reach_m=settings.advice_reach_m,
             max_send_hz=settings.rate_hz, use_then=settings.next_decision == "use",
-            agreement=settings.next_agreement,
+            agreement=settings.next_agreement, vote_first=settings.first_command == "vote",
         )  # fmt: skip
         self.watchdog = Watchdog(
             max_missed_deadlines=settings.missed_deadlines_limit(stepped=stepped),

@@ -19,7 +19,10 @@ Rules (design brief section 3, docs/protocol.md):
   for a fresh answer at each decision; with an `agreement` share, that next decision is used
   only where at least that share of the answers still holding a command at the car's position
   name the same one (the most named, then), since a misread answer would otherwise decide a
-  group on its own;
+  group on its own; an answer whose first command was outvoted where its frame was taken
+  (a misread scene is misread whole) does not vote on the next decision; with `vote_first`,
+  the first command is chosen by the vote too, not the newest answer's alone, since a VLM
+  misreads a scene in runs and a run's answers come one after another;
 - a nil command refreshes advisor liveness and changes no command.
 
 The cache is single-threaded: the control loop offers payloads it drained from the link. It
@@ -30,6 +33,8 @@ until `t_capture_ns + latency` on its clock and only then offers it.
 from __future__ import annotations
 
 import collections
+import dataclasses
+import itertools
 import logging
 import math
 from dataclasses import dataclass
@@ -48,7 +53,9 @@ LATENCY_SMOOTHING = 0.2  # weight of the newest answer's latency in the running 
 class Held:
     """The instruction in use: its command, the frame it answers, where that frame was taken
     (odometer reading) and how far past there the command holds; `then`: the next decision the
-    same answer named, holding from there on."""
+    same answer named, holding from there on; `outvoted`: where its frame was taken, the
+    answers held then named another command more often than this one's (a misread scene, so
+    its next decision does not vote)."""
 
     command: Command
     frame_seq: int
@@ -56,6 +63,7 @@ class Held:
     odometer_m: float = 0.0
     reach_m: float = math.inf
     then: Held | None = None
+    outvoted: bool = False
 
     def age_ns(self, now_ns: int) -> int:
         return now_ns - self.t_capture_ns
@@ -161,6 +169,7 @@ class InstructionCache:
         max_send_hz: float = MAX_SEND_HZ,
         use_then: bool = True,
         agreement: float = 0.0,
+        vote_first: bool = False,
     ) -> None:
         if max_age_s <= 0:
             raise ValueError("max_age_s must be > 0")
@@ -175,10 +184,12 @@ class InstructionCache:
         self.max_send_hz = max_send_hz
         self.use_then = use_then  # False: an answer's next decision is not held
         self.agreement = agreement  # 0: the newest answer's next decision alone
+        self.vote_first = vote_first  # the first command by the vote too
         # Remember sent frames for as long as an answer to them could still be used.
         self.sent = SentFrames(self.max_age_ns, max_send_hz)
-        # the answers with a command accepted within max age, newest last (the one in use):
-        # the votes on a next decision
+        # the answers with a command, newest last (the one in use): those within max age vote;
+        # all judge whether a new one is outvoted, since the first answers about a group may
+        # be older than max age by the time the answer to its last frame comes
         self._answers: collections.deque[Held] = collections.deque(maxlen=self.sent.max_frames)
         self.rejected: collections.Counter[str] = collections.Counter(
             {r: 0 for r in REJECT_REASONS}
@@ -252,9 +263,9 @@ class InstructionCache:
                     reach_m + self.reach_m if then_reach_m is None else then_reach_m,
                 )  # fmt: skip
             held = Held(instruction.command, seq, t_capture_ns, odometer_m, reach_m, then)
+            if then is not None and self.agreement and self._outvoted(held):
+                held = dataclasses.replace(held, outvoted=True)
             self._answers.append(held)
-            while now_ns - self._answers[0].t_capture_ns > self.max_age_ns:
-                self._answers.popleft()
             if instruction.command is not Command.MIDDLE:
                 self._side = held
         return True
@@ -267,23 +278,38 @@ class InstructionCache:
     def current(self, odometer_m: float = 0.0) -> Held | None:
         """The instruction in use at odometer reading `odometer_m` (its first command, or the
         next decision it named once the car drove past the first), or None when there is none,
-        it is older than max age, or the car drove past where it holds; a next decision only
-        as the held answers agree on it (`agreement`)."""
+        it is older than max age, or the car drove past where it holds; a next decision (and
+        with `vote_first` any command) only as the held answers agree on it (`agreement`)."""
         now_ns = self.clock.now_ns()  # once: the vote judges every held answer's age by it
         newest = self._held
         held = self._usable(newest, odometer_m, now_ns)
-        if held is None or held is newest or not self.agreement:
+        if held is None or not self.agreement or (held is newest and not self.vote_first):
             return held
         return self._agreed(odometer_m, now_ns)
 
+    def _outvoted(self, answer: Held) -> bool:
+        """Whether the first commands that held where `answer`'s frame was taken (of any age),
+        its own among them, name another command more often than its own."""
+        votes = collections.Counter(
+            held.command for held in (*self._answers, answer) if held.left_m(answer.odometer_m) >= 0
+        )
+        return votes.most_common(1)[0][1] > votes[answer.command]
+
     def _agreed(self, odometer_m: float, now_ns: int) -> Held | None:
         """The newest part of the command most held answers name at `odometer_m`, if at least
-        the `agreement` share of those holding one there name it and no other as many."""
+        the `agreement` share of those holding one there name it and no other as many; the
+        next decision of an outvoted answer does not vote."""
+        recent = itertools.takewhile(
+            lambda answer: answer.age_ns(now_ns) <= self.max_age_ns, reversed(self._answers)
+        )
         parts = [
             part
-            for answer in reversed(self._answers)
+            for answer in recent
             if (part := self._usable(answer, odometer_m, now_ns)) is not None
+            and (part is answer or not answer.outvoted)
         ]
+        if not parts:
+            return None
         (command, votes), *others = collections.Counter(p.command for p in parts).most_common()
         if votes < self.agreement * len(parts) or (others and others[0][1] == votes):
             return None

@@ -12,6 +12,8 @@ from shared import setting
 MiddleAhead = Literal["keep-side", "follow"]
 # Whether the car drives on the next decision an answer names (docs/car.md).
 NextDecision = Literal["wait", "use"]
+# Which answer's command the car drives on: the newest one's, or the one its answers agree on.
+FirstCommand = Literal["vote", "newest"]
 
 # Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
 # so a late tick harms nothing there and the stop is off.
@@ -65,6 +67,11 @@ class DriveSettings:
         0.5, "with --next-decision use: the share of the answers holding a command where the car "
         "is that must name the next decision's (the most named) before the car drives on it, "
         "else it waits as for no advice; 0: the newest answer alone", metavar="F",
+    )  # fmt: skip
+    first_command: FirstCommand = setting(
+        "vote", "the command in use: vote takes the one the answers holding a command where the "
+        "car is agree on (as --next-agreement judges a next decision), since a VLM misreads in "
+        "runs; newest takes the newest answer's",
     )  # fmt: skip
     wait_throttle_scale: float = setting(
         0.25, "throttle factor while a decision is ahead and no usable instruction is held",

@@ -339,7 +339,10 @@ def test_before_any_answer_frames_in_flight_are_spread_over_max_age() -> None:
 
 @pytest.mark.parametrize("middle_ahead", ["keep-side", "follow"])
 def test_a_middle_while_the_obstacle_is_still_seen_keeps_the_side(middle_ahead: str) -> None:
-    rig = Rig(DECISION, max_age_s=30.0, advice_reach_m=2.0, middle_ahead=middle_ahead)
+    rig = Rig(
+        DECISION, max_age_s=30.0, advice_reach_m=2.0, middle_ahead=middle_ahead,
+        first_command="newest",  # the newest answer's command, MIDDLE, is the one in use
+    )  # fmt: skip
     rig.tick()
     rig.link.answer(rig.link.frames[-1], Command.RIGHT)
     assert rig.tick().decision.command is Command.RIGHT

@@ -117,6 +117,69 @@ def test_a_next_decision_is_used_only_as_far_as_the_held_answers_agree_on_it() -
         InstructionCache(VEHICLE, clock, max_age_s=1.0, agreement=1.5)
 
 
+def test_with_vote_first_a_misread_run_does_not_turn_the_command_in_use() -> None:
+    """Three answers name LEFT for the group ahead, then a run of two misread ones names RIGHT
+    for the same group: voting, the car keeps the LEFT most of them name and waits on a tie;
+    the newest alone follows the run. Once past the group the answers about it no longer vote,
+    so a fresh answer about the next decides alone."""
+    clock = ManualClock(10 * MS)
+    voting = InstructionCache(VEHICLE, clock, max_age_s=30.0, agreement=0.5, vote_first=True)
+    newest = InstructionCache(VEHICLE, clock, max_age_s=30.0, agreement=0.5)
+
+    def answer(seq: int, command: Command, valid_for_m: float) -> None:
+        t_ns = seq * 100 * MS
+        for judge in (voting, newest):
+            judge.note_sent(seq, t_ns, odometer_m=0.1 * seq)
+            assert judge.offer(instruction_for(seq, t_ns, command, valid_for_m=valid_for_m))
+
+    def commands(at_m: float) -> tuple[Command | None, Command | None]:
+        held = [judge.current(at_m) for judge in (voting, newest)]
+        return tuple(None if h is None else h.command for h in held)  # type: ignore[return-value]
+
+    for seq in (1, 2, 3):  # the group's far side 3 m on: each holds to there
+        answer(seq, Command.LEFT, 3.0 - 0.1 * seq)
+    assert commands(0.5) == (Command.LEFT, Command.LEFT)
+    for seq in (4, 5):
+        answer(seq, Command.RIGHT, 3.0 - 0.1 * seq)
+    assert commands(0.6) == (Command.LEFT, Command.RIGHT), "3 of 5 name LEFT"
+    held = voting.current(0.6)
+    assert held is not None and held.frame_seq == 3, "the newest of those naming it"
+    answer(6, Command.RIGHT, 3.0 - 0.6)
+    assert commands(0.7) == (None, Command.RIGHT), "a tie: the voting car waits"
+    answer(7, Command.MIDDLE, 8.0)  # a fresh answer past the group: the hall after it is clear
+    assert commands(3.5) == (Command.MIDDLE, Command.MIDDLE), "the group's answers left the vote"
+
+
+def test_an_answer_outvoted_on_its_first_command_does_not_vote_on_the_next() -> None:
+    """A misread scene is misread whole: after three answers naming LEFT for the first group,
+    one naming MIDDLE for it (and, misread too, LEFT for the second) does not decide the
+    second group alone, though the LEFT answers are older than max age when it comes (an
+    8 s advisor's first answers about a group are); an answer that agrees on the first group
+    decides it."""
+    clock = ManualClock()
+    cache = InstructionCache(VEHICLE, clock, max_age_s=2.0, agreement=0.5)
+
+    def answer(seq: int, command: Command, then_command: Command | None) -> None:
+        t_ns = seq * 100 * MS
+        cache.note_sent(seq, t_ns, odometer_m=0.05 * seq)
+        first = instruction_for(seq, t_ns, command, valid_for_m=3.0 - 0.05 * seq)
+        then_valid_for_m = None if then_command is None else 6.0
+        assert cache.offer(
+            replace(first, then_command=then_command, then_valid_for_m=then_valid_for_m)
+        )
+
+    for seq in (1, 2, 3):  # the second group is not in view yet
+        answer(seq, Command.LEFT, None)
+    clock.advance_ns(2500 * MS)
+    answer(15, Command.MIDDLE, Command.LEFT)
+    assert cache.current(4.0) is None, "the outvoted answer's next decision does not vote"
+    first = cache.current(1.0)
+    assert first is not None and first.command is Command.MIDDLE, "the newest's own first one"
+    answer(16, Command.LEFT, Command.RIGHT)
+    held = cache.current(4.0)
+    assert held is not None and (held.command, held.frame_seq) == (Command.RIGHT, 16)
+
+
 def test_answer_latency_is_estimated_from_the_answers() -> None:
     clock = ManualClock()
     cache = make_cache(clock)

@@ -35,6 +35,9 @@ MIDDLE_AHEAD_CANDIDATES = ("keep-side", "follow")
 # one-group scene has no next decision to misread.
 NEXT_DECISION_VAL_SCENARIO = "zagzig"
 NEXT_DECISION_CANDIDATES = (("wait", 0.0), ("use", 0.0), ("use", 0.5), ("use", 0.67))
+# Which answer's command the car drives on (--first-command), tried on the two-group course
+# with misreadings in runs, instant and late.
+FIRST_COMMAND_CANDIDATES = ("vote", "newest")
 TEST_LATENCIES_S = (0.0, 2.0, 4.0, 8.0)
 
 
@@ -122,7 +125,8 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
     `--split val`: each candidate wait scale and wait reach on S011 and S110 at 8 s latency
     (--latency, if given), and each `--middle-ahead` with a fifth of the answers wrong in runs
     of 1 s at no latency, and each next-decision candidate on zagzig at 8 s, with and without
-    those misreadings, seeds from 100. `--split test`: the car's defaults on zigzag at 0,
+    those misreadings, and each `--first-command` on zagzig with them at 0 and 8 s, seeds from
+    100. `--split test`: the car's defaults on zigzag at 0,
     2, 4 and 8 s, at a lognormal latency (p50 4 s, p90 8 s), and with a fifth of the answers
     wrong in runs of 1 s (at 0 and 8 s), seeds from --seed."""
     backend = args.backend
@@ -161,6 +165,17 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
             ), seeds=seeds)
             for error_rate, errors in ((0.2, " errors 0.2 in 1s runs"), (0.0, ""))
             for next_decision, agreement in NEXT_DECISION_CANDIDATES
+        ] + [
+            replace(_batch(
+                f"{NEXT_DECISION_VAL_SCENARIO} {backend} latency {latency:g}s errors 0.2 in 1s"
+                f" runs first-command {first}",
+                replace(_base(args, NEXT_DECISION_VAL_SCENARIO), latency_s=latency,
+                        error_rate=0.2, error_run_s=1.0)
+                .drive(first_command=first, max_age_s=usable_max_age_s(latency)),
+                backend, args,
+            ), seeds=seeds)
+            for latency in (0.0, latency_s)
+            for first in FIRST_COMMAND_CANDIDATES
         ]  # fmt: skip
     base = _base(args, "zigzag")
     variants = {

@@ -10,6 +10,7 @@ import pytest
 
 from phone_side.cli import build_parser
 from phone_side.lab.evaluation.suite import (
+    FIRST_COMMAND_CANDIDATES,
     NEXT_DECISION_CANDIDATES,
     NEXT_DECISION_VAL_SCENARIO,
     VAL_SCENARIOS,
@@ -54,6 +55,11 @@ def test_the_tuning_suite_chooses_on_val_and_reports_on_test_apart() -> None:
     candidates = {(s.driving.next_decision, s.driving.next_agreement) for s in nexts}
     assert candidates == set(NEXT_DECISION_CANDIDATES)
     assert {(s.latency_s, s.error_rate) for s in nexts} == {(8.0, 0.2), (8.0, 0.0)}
+    firsts = [b.settings for b in val if "first-command" in b.name]
+    assert {(s.driving.first_command, s.latency_s) for s in firsts} == {
+        (first, latency) for first in FIRST_COMMAND_CANDIDATES for latency in (0.0, 8.0)
+    }
+    assert all((s.error_rate, s.error_run_s) == (0.2, 1.0) for s in firsts)
     by_name = {b.name.removeprefix("zigzag oracle "): b.settings for b in test}
     assert [by_name[f"latency {s}s"].latency_s for s in (0, 2, 4, 8)] == [0, 2, 4, 8]
     assert by_name["latency 4s p90 8s"].latency_p90_s == 8.0
