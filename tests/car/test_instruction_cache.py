@@ -133,8 +133,10 @@ def test_with_vote_first_a_misread_run_does_not_turn_the_command_in_use() -> Non
             assert judge.offer(instruction_for(seq, t_ns, command, valid_for_m=valid_for_m))
 
     def commands(at_m: float) -> tuple[Command | None, Command | None]:
-        held = [judge.current(at_m) for judge in (voting, newest)]
-        return tuple(None if h is None else h.command for h in held)  # type: ignore[return-value]
+        def command(held: Held | None) -> Command | None:
+            return None if held is None else held.command
+
+        return command(voting.current(at_m)), command(newest.current(at_m))
 
     for seq in (1, 2, 3):  # the group's far side 3 m on: each holds to there
         answer(seq, Command.LEFT, 3.0 - 0.1 * seq)
