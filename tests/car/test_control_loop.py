@@ -368,3 +368,20 @@ def test_a_middle_while_the_obstacle_is_still_seen_keeps_the_side(middle_ahead: 
             rig.link.answer(rig.link.frames[-1], Command.MIDDLE)
     assert rig.loop.cache.side(rig.loop.odometer.distance_m()) is None
     assert rig.tick().decision.command is Command.MIDDLE
+
+
+def test_by_default_the_answers_vote_on_the_command_in_use() -> None:
+    """A RIGHT, then a MIDDLE for the same obstacle: one vote each, so the car waits in its lane
+    (`--first-command vote`) rather than take either answer alone."""
+    rig = Rig(DECISION, max_age_s=30.0, advice_reach_m=2.0)
+    rig.tick()
+    rig.link.answer(rig.link.frames[-1], Command.RIGHT)
+    assert rig.tick().decision.command is Command.RIGHT
+    for _ in range(300):  # 10 s of ticks at most, until the next frame is sent
+        if len(rig.link.frames) >= 2:
+            break
+        rig.tick()
+    rig.link.answer(rig.link.frames[-1], Command.MIDDLE)
+    report = rig.tick()
+    assert report.held is None and report.decision.waiting
+    assert report.decision.mode is Mode.FALLBACK

@@ -125,10 +125,10 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
     `--split val`: each candidate wait scale and wait reach on S011 and S110 at 8 s latency
     (--latency, if given), and each `--middle-ahead` with a fifth of the answers wrong in runs
     of 1 s at no latency, and each next-decision candidate on zagzig at 8 s, with and without
-    those misreadings, and each `--first-command` on zagzig with them at 0 and 8 s, seeds from
-    100. `--split test`: the car's defaults on zigzag at 0,
-    2, 4 and 8 s, at a lognormal latency (p50 4 s, p90 8 s), and with a fifth of the answers
-    wrong in runs of 1 s (at 0 and 8 s), seeds from --seed."""
+    those misreadings, and each `--first-command` on zagzig with them at 0 and 8 s (at 8 s the
+    default's row is the next-decision default's), seeds from 100. `--split test`: the car's
+    defaults on zigzag at 0, 2, 4 and 8 s, at a lognormal latency (p50 4 s, p90 8 s), and with
+    a fifth of the answers wrong in runs of 1 s (at 0 and 8 s), seeds from --seed."""
     backend = args.backend
     if args.split == "val":
         latency_s = _base(args, "S011").latency_s or 8.0
@@ -176,6 +176,8 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
             ), seeds=seeds)
             for latency in (0.0, latency_s)
             for first in FIRST_COMMAND_CANDIDATES
+            # the default at the latency is the next-decision rows' default row: not run twice
+            if latency == 0.0 or first != DriveSettings().first_command
         ]  # fmt: skip
     base = _base(args, "zigzag")
     variants = {

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from phone_side.car.settings import DriveSettings
 from phone_side.cli import build_parser
 from phone_side.lab.evaluation.suite import (
     FIRST_COMMAND_CANDIDATES,
@@ -58,6 +59,11 @@ def test_the_tuning_suite_chooses_on_val_and_reports_on_test_apart() -> None:
     firsts = [b.settings for b in val if "first-command" in b.name]
     assert {(s.driving.first_command, s.latency_s) for s in firsts} == {
         (first, latency) for first in FIRST_COMMAND_CANDIDATES for latency in (0.0, 8.0)
+    } - {("vote", 8.0)}, "the default at 8 s is the next-decision rows' (use, 0.5)"
+    defaults = DriveSettings()
+    assert (defaults.next_decision, defaults.next_agreement, defaults.first_command, 0.2) in {
+        (s.driving.next_decision, s.driving.next_agreement, s.driving.first_command, s.error_rate)
+        for s in nexts
     }
     assert all((s.error_rate, s.error_run_s) == (0.2, 1.0) for s in firsts)
     by_name = {b.name.removeprefix("zigzag oracle "): b.settings for b in test}
