@@ -337,12 +337,9 @@ def test_before_any_answer_frames_in_flight_are_spread_over_max_age() -> None:
     assert rig.loop.cache.answer_latency_ns is None
 
 
-@pytest.mark.parametrize("middle_ahead", ["keep-side", "follow"])
-def test_a_middle_while_the_obstacle_is_still_seen_keeps_the_side(middle_ahead: str) -> None:
-    rig = Rig(
-        DECISION, max_age_s=30.0, advice_reach_m=2.0, middle_ahead=middle_ahead,
-        first_command="newest",  # the newest answer's command, MIDDLE, is the one in use
-    )  # fmt: skip
+def _right_then_middle(rig: Rig) -> TickReport:
+    """Answer RIGHT to the first frame, then MIDDLE (a misreading of the same obstacle) to the
+    next one sent; the tick after that."""
     rig.tick()
     rig.link.answer(rig.link.frames[-1], Command.RIGHT)
     assert rig.tick().decision.command is Command.RIGHT
@@ -351,8 +348,17 @@ def test_a_middle_while_the_obstacle_is_still_seen_keeps_the_side(middle_ahead: 
             break
         rig.tick()
     assert len(rig.link.frames) == 2
-    rig.link.answer(rig.link.frames[-1], Command.MIDDLE)  # a misreading of the same obstacle
-    report = rig.tick()
+    rig.link.answer(rig.link.frames[-1], Command.MIDDLE)
+    return rig.tick()
+
+
+@pytest.mark.parametrize("middle_ahead", ["keep-side", "follow"])
+def test_a_middle_while_the_obstacle_is_still_seen_keeps_the_side(middle_ahead: str) -> None:
+    rig = Rig(
+        DECISION, max_age_s=30.0, advice_reach_m=2.0, middle_ahead=middle_ahead,
+        first_command="newest",  # the newest answer's command, MIDDLE, is the one in use
+    )  # fmt: skip
+    report = _right_then_middle(rig)
     assert report.decision.mode is Mode.ADVISED and report.held is not None
     assert report.held.command is Command.MIDDLE
     kept = Command.RIGHT if middle_ahead == "keep-side" else Command.MIDDLE
@@ -374,14 +380,6 @@ def test_by_default_the_answers_vote_on_the_command_in_use() -> None:
     """A RIGHT, then a MIDDLE for the same obstacle: one vote each, so the car waits in its lane
     (`--first-command vote`) rather than take either answer alone."""
     rig = Rig(DECISION, max_age_s=30.0, advice_reach_m=2.0)
-    rig.tick()
-    rig.link.answer(rig.link.frames[-1], Command.RIGHT)
-    assert rig.tick().decision.command is Command.RIGHT
-    for _ in range(300):  # 10 s of ticks at most, until the next frame is sent
-        if len(rig.link.frames) >= 2:
-            break
-        rig.tick()
-    rig.link.answer(rig.link.frames[-1], Command.MIDDLE)
-    report = rig.tick()
+    report = _right_then_middle(rig)
     assert report.held is None and report.decision.waiting
     assert report.decision.mode is Mode.FALLBACK
