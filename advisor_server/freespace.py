@@ -23,7 +23,9 @@
 5. LEFT or RIGHT for the wider gap (near ties go RIGHT, as the simulator's oracle does);
    MIDDLE when nothing blocks within the look-ahead. The confidence grows with the difference.
    A side holds until the car is past its group: the group's far side (its depth guessed from
-   its width), the car's length and a margin.
+   its width), the car's length and a margin. The next blocking group within
+   `then_lookahead_m` (the oracle's 6 m horizon), judged the same way, is the answer's next
+   decision (so a slow answer about both saves the car a wait at the second).
 
 The camera defaults are the simulator's (90 degree horizontal FOV, 0.18 m high, 6 degrees
 down, 0.025 m behind the front bumper); a real car sets its own in `Params`.
@@ -35,6 +37,7 @@ import dataclasses
 import itertools
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -57,6 +60,7 @@ class Params:
     wall_margin_m: float = 0.1  # boundary points this far inside a wall are obstacles
     corridor_half_m: float = 0.2  # the car's path: +-0.2 m of the centre line
     lookahead_m: float = 4.0  # from the car's front
+    then_lookahead_m: float = 6.0  # ... and for the next decision (the oracle's horizon)
     car_length_m: float = 0.35  # how far past a group's far edge its front goes before it is passed
     passed_margin_m: float = 0.3  # ... and this much more: a group's depth is only a guess
     group_gap_m: float = 0.6
@@ -94,6 +98,9 @@ class Analysis:
     # LEFT / RIGHT: metres from the capture until the car's rear is past the group decided on
     # (the answer's valid_for_m, so a late answer holds through the group it is about)
     holds_for_m: float | None = None
+    # the next blocking group, where it is in sight too: its side, and how far that holds
+    then_command: Command | None = None
+    then_holds_for_m: float | None = None
 
     def explain(self) -> str:
         if self.command is None:
@@ -543,11 +550,45 @@ def find_blobs(
 
 
 def decide(blobs: list[Blob], hallway: Hallway, ground: GroundCamera, params: Params) -> Analysis:
-    """The oracle's rule on the obstacles, in metres in the hallway frame."""
+    """The oracle's rule on the obstacles, in metres in the hallway frame: the first blocking
+    group decides, and the next one, where it is in sight too, is the answer's next decision."""
     width_m = hallway.left_m - hallway.right_m
-    half = width_m / 2
-    end_wall_m = hallway.far_m - params.camera_behind_front_m - 0.4
-    near = sorted((b for b in blobs if b.ahead_m < params.lookahead_m), key=lambda b: b.ahead_m)
+    judged: list[_Verdict] = []
+    for group in _groups(blobs, params):
+        blockers = _blockers(group, hallway, params)
+        if not blockers:
+            continue
+        if not judged and group[0].ahead_m >= params.lookahead_m:
+            break
+        if _no_way_past(group, hallway, params):
+            break  # the end wall (or something across the whole hallway)
+        judged.append(_judge(group, blockers, hallway, ground, params))
+        if len(judged) == 2:
+            break
+    if not judged:
+        return Analysis(Command.MIDDLE, 0.5, None, tuple(blobs), None, None, round(width_m, 3))
+    first, then = judged[0], judged[1] if len(judged) == 2 else None
+    return Analysis(
+        first.command, round(first.confidence, 3), None, tuple(blobs), first.left_m,
+        first.right_m, round(width_m, 3), holds_for_m=round(first.passed_m, 3),
+        then_command=then.command if then else None,
+        then_holds_for_m=round(then.passed_m, 3) if then else None,
+    )  # fmt: skip
+
+
+class _Verdict(NamedTuple):
+    command: Command
+    confidence: float  # the gaps' relative difference
+    left_m: float  # the widest gap left of the blocking members
+    right_m: float
+    passed_m: float  # from the car's front until its rear is past the group
+
+
+def _groups(blobs: list[Blob], params: Params) -> list[list[Blob]]:
+    """The blobs within either look-ahead, nearest first, in groups closer than
+    group_gap_m."""
+    reach_m = max(params.lookahead_m, params.then_lookahead_m)
+    near = sorted((b for b in blobs if b.ahead_m < reach_m), key=lambda b: b.ahead_m)
     groups: list[list[Blob]] = []
     group_far = -math.inf
     for blob in near:
@@ -557,36 +598,49 @@ def decide(blobs: list[Blob], hallway: Hallway, ground: GroundCamera, params: Pa
         else:
             groups.append([blob])
             group_far = _far_m(blob)
+    return groups
+
+
+def _blockers(group: list[Blob], hallway: Hallway, params: Params) -> list[Blob]:
+    """The group's members in the car's path (the centre line's possible offsets widened)."""
     c = params.corridor_half_m
-    for group in groups:
-        lo_c, hi_c = hallway.center_spread_m[0] - c, hallway.center_spread_m[1] + c
-        blockers = [b for b in group if b.y_hi_m > lo_c and b.y_lo_m < hi_c]
-        if not blockers:
-            continue
-        occupied = [(b.y_lo_m, b.y_hi_m) for b in group]
-        span = _covered(occupied, -half, half)
-        if group[0].ahead_m > end_wall_m or span > 0.85 * width_m:
-            break  # the end wall (or something across the whole hallway): no way past
-        # Floor outside the field of view at the group's distance does not count as free.
-        distance = group[0].ahead_m + params.camera_behind_front_m
-        view_lo, view_hi = _view_interval(hallway, ground, distance)
-        if view_hi < half:
-            occupied.append((view_hi, half))
-        if view_lo > -half:
-            occupied.append((-half, view_lo))
-        gaps = _free_intervals(occupied, -half, half)
-        block_lo = min(b.y_lo_m for b in blockers)
-        block_hi = max(b.y_hi_m for b in blockers)
-        left = max((hi - lo for lo, hi in gaps if lo >= block_hi), default=0.0)
-        right = max((hi - lo for lo, hi in gaps if hi <= block_lo), default=0.0)
-        command = Command.LEFT if left > right + params.tie_margin_m else Command.RIGHT
-        confidence = min(1.0, abs(left - right) / max(left + right, 1e-6))
-        passed = max(map(_far_m, group)) + params.car_length_m + params.passed_margin_m
-        return Analysis(
-            command, round(confidence, 3), None, tuple(blobs), left, right, round(width_m, 3),
-            holds_for_m=round(passed, 3),
-        )  # fmt: skip
-    return Analysis(Command.MIDDLE, 0.5, None, tuple(blobs), None, None, round(width_m, 3))
+    lo_c, hi_c = hallway.center_spread_m[0] - c, hallway.center_spread_m[1] + c
+    return [b for b in group if b.y_hi_m > lo_c and b.y_lo_m < hi_c]
+
+
+def _no_way_past(group: list[Blob], hallway: Hallway, params: Params) -> bool:
+    """The end wall, or something across 85 % of the hallway: nothing to pass."""
+    width_m = hallway.left_m - hallway.right_m
+    occupied = [(b.y_lo_m, b.y_hi_m) for b in group]
+    end_wall_m = hallway.far_m - params.camera_behind_front_m - 0.4
+    return group[0].ahead_m > end_wall_m or _covered(occupied, -width_m / 2, width_m / 2) > (
+        0.85 * width_m
+    )
+
+
+def _judge(
+    group: list[Blob], blockers: list[Blob], hallway: Hallway, ground: GroundCamera,
+    params: Params,
+) -> _Verdict:  # fmt: skip
+    """The wider gap beside a blocking group, and how far until it is passed."""
+    half = (hallway.left_m - hallway.right_m) / 2
+    occupied = [(b.y_lo_m, b.y_hi_m) for b in group]
+    # Floor outside the field of view at the group's distance does not count as free.
+    distance = group[0].ahead_m + params.camera_behind_front_m
+    view_lo, view_hi = _view_interval(hallway, ground, distance)
+    if view_hi < half:
+        occupied.append((view_hi, half))
+    if view_lo > -half:
+        occupied.append((-half, view_lo))
+    gaps = _free_intervals(occupied, -half, half)
+    block_lo = min(b.y_lo_m for b in blockers)
+    block_hi = max(b.y_hi_m for b in blockers)
+    left = max((hi - lo for lo, hi in gaps if lo >= block_hi), default=0.0)
+    right = max((hi - lo for lo, hi in gaps if hi <= block_lo), default=0.0)
+    command = Command.LEFT if left > right + params.tie_margin_m else Command.RIGHT
+    confidence = min(1.0, abs(left - right) / max(left + right, 1e-6))
+    passed = max(map(_far_m, group)) + params.car_length_m + params.passed_margin_m
+    return _Verdict(command, confidence, left, right, passed)
 
 
 def _far_m(blob: Blob) -> float:

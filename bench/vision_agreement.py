@@ -7,8 +7,9 @@ ahead: LEFT or RIGHT matters) and `middle` (no blocking group within the oracle'
 `--lighting dim,backlight` runs the same drives under other lighting presets too (rows per
 preset). `--split test` scores the generalization suite's generated scenes instead (one drive
 each, the phone rig, the geometry the car sends with each frame) over all frames, `other`
-(a group nearer than 0.3 m or being passed) included. `--json` adds one JSON line; it also
-reports the analysis time per frame.
+(a group nearer than 0.3 m or being passed) included. Where the first command is right, the
+next decision (then_command) is compared with the oracle's too. `--json` adds one JSON line;
+it also reports the analysis time per frame.
 
     python -m bench.vision_agreement [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
                                      [--lighting normal,dim,backlight] [--split val|test]
@@ -28,6 +29,7 @@ from advisor_server.freespace import Params, analyse
 from bench.report import add_json_flag, emit_json
 from phone_side.car.camera_profiles import get_profile
 from phone_side.lab.sim.labelled import oracle_frames
+from shared import Command
 
 CATEGORIES = ("decide", "middle", "other")
 
@@ -41,6 +43,8 @@ def measure(
     every_frame: bool = False,
 ) -> dict[str, Any]:
     counts: dict[tuple[str, str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
+    # the next decision where the first is right: (the oracle's, the analysis's), "-" for none
+    then: collections.Counter[tuple[str, str]] = collections.Counter()
     seconds, analysed = 0.0, 0
     # what the car sends with each frame: its profile's FOV on the default mount
     params = params_for(Params(), get_profile(camera).geometry(0.18, -6.0))
@@ -53,9 +57,12 @@ def measure(
                 for frame in frames:
                     category, truth, rgb = frame.category, frame.command, frame.rgb
                     start = time.perf_counter()
-                    command = analyse(rgb, params).command
+                    analysis = analyse(rgb, params)
                     seconds += time.perf_counter() - start
                     analysed += 1
+                    command = analysis.command
+                    if command is truth:
+                        then[(_word(frame.then_command), _word(analysis.then_command))] += 1
                     cell = counts[(lighting or "scene's", Path(scenario).stem, category)]
                     cell[0] += command is truth
                     cell[1] += 1
@@ -82,7 +89,29 @@ def measure(
             agree = sum(r["agree"] for r in picked)
             totals[lighting][category] = round(agree / seen, 3) if seen else None
     ms = round(1000 * seconds / max(analysed, 1), 2)
-    return {"rows": rows, "totals": totals, "seeds": seeds, "every": every, "ms_per_frame": ms}
+    return {
+        "rows": rows, "totals": totals, "then": _then_totals(then), "seeds": seeds,
+        "every": every, "ms_per_frame": ms,
+    }  # fmt: skip
+
+
+def _word(command: Command | None) -> str:
+    return "-" if command is None else command.value
+
+
+def _then_totals(then: collections.Counter[tuple[str, str]]) -> dict[str, int]:
+    """Where the first command is right: how the next decision compares with the oracle's
+    (the oracle names one where its group is within 6 m; the analysis, a blocking group)."""
+    sides = ("LEFT", "RIGHT")
+    return {
+        "oracle_side_right": sum(n for (o, a), n in then.items() if o in sides and a == o),
+        "oracle_side_wrong": sum(n for (o, a), n in then.items() if o in sides and a in sides
+                                 and a != o),
+        "oracle_side_none": sum(n for (o, a), n in then.items() if o in sides and a == "-"),
+        "oracle_middle_side": sum(n for (o, a), n in then.items() if o == "MIDDLE" and a != "-"),
+        "oracle_none_side": sum(n for (o, a), n in then.items() if o == "-" and a != "-"),
+        "first_right": sum(then.values()),
+    }  # fmt: skip
 
 
 def measure_split(split: str, every: int) -> dict[str, Any]:
@@ -126,6 +155,9 @@ def main() -> int:
         )
     for lighting, total in result["totals"].items():
         print(f"{lighting}: " + ", ".join(f"{k} {v}" for k, v in total.items()))
+    print("next decision, where the first is right: " + ", ".join(
+        f"{k} {v}" for k, v in result["then"].items()
+    ))  # fmt: skip
     print(f"analysis: {result['ms_per_frame']} ms per frame")
     emit_json(args, result)
     return 0

@@ -5,7 +5,9 @@ model is down. Runs on worker threads (OpenCV releases the GIL). The floor is me
 the camera geometry the frame carries (field of view, height, pitch); a frame without one is
 taken to come from the simulator's own camera (freespace.Params' defaults). A LEFT or RIGHT
 says how far it holds (`valid_for_m`: until the car is past the group it is about, measured
-on the floor), so the car keeps a late answer through that group and not past it.
+on the floor), so the car keeps a late answer through that group and not past it; where the
+next blocking group is in sight too, the answer names it (`then_command`, up to
+`then_valid_for_m`), and the car drives on it past the first as far as its answers agree.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ class VisionBackend:
         result = await self._threads.run(lambda: analyse(request.rgb, params))
         return Advice(
             result.command, result.explain(), result.reason, result.confidence,
-            valid_for_m=result.holds_for_m,
+            valid_for_m=result.holds_for_m, then_command=result.then_command,
+            then_valid_for_m=result.then_holds_for_m,
         )  # fmt: skip
 
     async def ready(self) -> bool:

@@ -11,7 +11,7 @@ import pytest
 
 from advisor_server.backends import Advice, AdviceRequest
 from advisor_server.backends.vision import VisionBackend
-from advisor_server.freespace import analyse
+from advisor_server.freespace import Analysis, analyse
 from phone_side.lab.sim.labelled import LabelledFrame, oracle_frames
 from shared import Command, decode_jpeg, encode_jpeg
 
@@ -36,7 +36,10 @@ def test_answers_are_commands_or_reasons_and_deterministic(sim_frames: list[Labe
 
 
 def test_backend_wraps_the_analysis(sim_frames: list[LabelledFrame]) -> None:
-    rgb = sim_frames[0].rgb
+    # a frame that sees the next group too, so the answer's next decision is passed on
+    rgb = next(
+        f.rgb for f in sim_frames if analyse(decode_jpeg(encode_jpeg(f.rgb, 85))).then_command
+    )
 
     async def ask() -> Advice:
         backend = VisionBackend(workers=1)
@@ -48,7 +51,12 @@ def test_backend_wraps_the_analysis(sim_frames: list[LabelledFrame]) -> None:
 
     advice = asyncio.run(ask())
     assert advice.text  # the geometric chain of thought, in words
-    assert advice.valid_for_m == analyse(decode_jpeg(encode_jpeg(rgb, 85))).holds_for_m
+    result = analyse(decode_jpeg(encode_jpeg(rgb, 85)))
+    assert advice.valid_for_m == result.holds_for_m
+    assert advice.then_command is not None
+    assert (advice.then_command, advice.then_valid_for_m) == (
+        result.then_command, result.then_holds_for_m,
+    )  # fmt: skip
 
 
 def test_a_side_holds_until_its_group_is_passed(sim_frames: list[LabelledFrame]) -> None:
@@ -65,6 +73,7 @@ def test_a_side_holds_until_its_group_is_passed(sim_frames: list[LabelledFrame])
     assert np.abs(errors).max() < 0.4 and -0.1 < np.median(errors) < 0.3
     middle = [analyse(f.rgb) for f in sim_frames if f.category == "middle"]
     assert all(r.holds_for_m is None for r in middle if r.command is Command.MIDDLE)
+    assert all(r.then_command is None for r in middle if r.command is Command.MIDDLE)
 
 
 def test_blank_and_noise_frames_do_not_crash() -> None:
@@ -179,3 +188,30 @@ def test_a_checker_floors_dark_squares_are_floor() -> None:
     not_floor, _, _ = non_floor_mask(rgb, Params())
     assert not_floor[:55].mean() > 0.95
     assert not_floor[65:].mean() < 0.02
+
+
+def _decide(*blobs: tuple[float, float, float]) -> Analysis:
+    """decide() on obstacles given as (ahead, y_lo, y_hi) metres in a straight 2.4 m hallway."""
+    from advisor_server.freespace import Blob, GroundCamera, Hallway, Params, decide
+
+    hallway = Hallway(0.0, 1.2, -1.2, 8.0, 2)
+    found = [Blob(lo, hi, ahead, 0) for ahead, lo, hi in blobs]
+    return decide(found, hallway, GroundCamera(640, 480, Params(fov_deg=101.0)), Params())
+
+
+def test_names_the_next_blocking_group_in_sight() -> None:
+    """Two groups ahead: the near one decides, the far one is the next decision, holding from
+    where the first is passed until the car is past it too."""
+    result = _decide((1.5, 0.1, 0.8), (4.8, -0.7, -0.1))  # left of the centre, then right
+    assert result.command is Command.RIGHT and result.then_command is Command.LEFT
+    assert result.holds_for_m is not None and result.then_holds_for_m is not None
+    assert 1.5 < result.holds_for_m < 4.8 < result.then_holds_for_m
+
+
+def test_names_no_next_decision_out_of_sight_or_past_the_end_wall() -> None:
+    assert _decide((1.5, 0.1, 0.8)).then_command is None  # nothing beyond
+    assert _decide((1.5, 0.1, 0.8), (6.5, -0.7, -0.1)).then_command is None  # past 6 m
+    end_wall = (5.0, -1.2, 1.2)  # across the whole hallway
+    assert _decide((1.5, 0.1, 0.8), end_wall).then_command is None
+    far_first = _decide((4.5, 0.1, 0.8), (5.5, -0.7, -0.1))  # the first beyond the look-ahead
+    assert far_first.command is Command.MIDDLE and far_first.then_command is None

@@ -29,6 +29,7 @@ class LabelledFrame:
     command: Command  # the oracle's
     rgb: np.ndarray  # (H, W, 3) uint8 as the rig renders it, after the wire's JPEG
     valid_for_m: float = 0.0  # how far the oracle's command holds from here (its answer's)
+    then_command: Command | None = None  # the oracle's next decision, where it names one
 
 
 def oracle_frames(
@@ -65,5 +66,9 @@ def oracle_frames(
             else:
                 continue
             rgb = decode_jpeg(encode_jpeg(result.image, jpeg_quality))
-            span = float(sim.frame_meta()["oracle_valid_for_m"])
-            yield LabelledFrame(category, sim.oracle_command(), rgb, span)
+            meta = sim.frame_meta()
+            then = meta.get("oracle_then")
+            yield LabelledFrame(
+                category, sim.oracle_command(), rgb, float(meta["oracle_valid_for_m"]),
+                None if then is None else Command(then),
+            )  # fmt: skip
