@@ -107,9 +107,11 @@ class Analysis:
             return f"no answer: {self.reason}"
         if self.left_gap_m is None or self.right_gap_m is None:
             return f"{len(self.blobs)} obstacle(s), none blocks the middle nearby: MIDDLE"
+        then = f"; then {self.then_command.value} past the next group" if self.then_command else ""
         return (
             f"{len(self.blobs)} obstacle(s); the nearest group blocks the middle; free space "
             f"left {self.left_gap_m:.2f} m, right {self.right_gap_m:.2f} m: {self.command.value}"
+            + then
         )
 
 

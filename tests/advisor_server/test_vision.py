@@ -204,6 +204,7 @@ def test_names_the_next_blocking_group_in_sight() -> None:
     where the first is passed until the car is past it too."""
     result = _decide((1.5, 0.1, 0.8), (4.8, -0.7, -0.1))  # left of the centre, then right
     assert result.command is Command.RIGHT and result.then_command is Command.LEFT
+    assert result.explain().endswith("RIGHT; then LEFT past the next group")
     assert result.holds_for_m is not None and result.then_holds_for_m is not None
     assert 1.5 < result.holds_for_m < 4.8 < result.then_holds_for_m
 
