@@ -396,6 +396,10 @@ class Hallway:
     def center_m(self) -> float:
         return (self.left_m + self.right_m) / 2
 
+    @property
+    def width_m(self) -> float:
+        return self.left_m - self.right_m
+
     def to_hallway(self, forward: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Camera floor frame to (along, lateral-from-camera) in the hallway frame."""
         c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
@@ -554,7 +558,7 @@ def find_blobs(
 def decide(blobs: list[Blob], hallway: Hallway, ground: GroundCamera, params: Params) -> Analysis:
     """The oracle's rule on the obstacles, in metres in the hallway frame: the first blocking
     group decides, and the next one, where it is in sight too, is the answer's next decision."""
-    width_m = hallway.left_m - hallway.right_m
+    width_m = hallway.width_m
     judged: list[_Verdict] = []
     for group in _groups(blobs, params):
         blockers = _blockers(group, hallway, params)
@@ -612,12 +616,10 @@ def _blockers(group: list[Blob], hallway: Hallway, params: Params) -> list[Blob]
 
 def _no_way_past(group: list[Blob], hallway: Hallway, params: Params) -> bool:
     """The end wall, or something across 85 % of the hallway: nothing to pass."""
-    width_m = hallway.left_m - hallway.right_m
-    occupied = [(b.y_lo_m, b.y_hi_m) for b in group]
+    half = hallway.width_m / 2
+    span = _covered([(b.y_lo_m, b.y_hi_m) for b in group], -half, half)
     end_wall_m = hallway.far_m - params.camera_behind_front_m - 0.4
-    return group[0].ahead_m > end_wall_m or _covered(occupied, -width_m / 2, width_m / 2) > (
-        0.85 * width_m
-    )
+    return group[0].ahead_m > end_wall_m or span > 0.85 * hallway.width_m
 
 
 def _judge(
@@ -625,7 +627,7 @@ def _judge(
     params: Params,
 ) -> _Verdict:  # fmt: skip
     """The wider gap beside a blocking group, and how far until it is passed."""
-    half = (hallway.left_m - hallway.right_m) / 2
+    half = hallway.width_m / 2
     occupied = [(b.y_lo_m, b.y_hi_m) for b in group]
     # Floor outside the field of view at the group's distance does not count as free.
     distance = group[0].ahead_m + params.camera_behind_front_m

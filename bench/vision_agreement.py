@@ -21,6 +21,7 @@ import argparse
 import collections
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -103,15 +104,18 @@ def _then_totals(then: collections.Counter[tuple[str, str]]) -> dict[str, int]:
     """Where the first command is right: how the next decision compares with the oracle's
     (the oracle names one where its group is within 6 m; the analysis, a blocking group)."""
     sides = ("LEFT", "RIGHT")
+
+    def count(rule: Callable[[str, str], bool]) -> int:
+        return sum(n for (oracle, analysis), n in then.items() if rule(oracle, analysis))
+
     return {
-        "oracle_side_right": sum(n for (o, a), n in then.items() if o in sides and a == o),
-        "oracle_side_wrong": sum(n for (o, a), n in then.items() if o in sides and a in sides
-                                 and a != o),
-        "oracle_side_none": sum(n for (o, a), n in then.items() if o in sides and a == "-"),
-        "oracle_middle_side": sum(n for (o, a), n in then.items() if o == "MIDDLE" and a != "-"),
-        "oracle_none_side": sum(n for (o, a), n in then.items() if o == "-" and a != "-"),
+        "oracle_side_right": count(lambda o, a: o in sides and a == o),
+        "oracle_side_wrong": count(lambda o, a: o in sides and a in sides and a != o),
+        "oracle_side_none": count(lambda o, a: o in sides and a == "-"),
+        "oracle_middle_side": count(lambda o, a: o == "MIDDLE" and a != "-"),
+        "oracle_none_side": count(lambda o, a: o == "-" and a != "-"),
         "first_right": sum(then.values()),
-    }  # fmt: skip
+    }
 
 
 def measure_split(split: str, every: int) -> dict[str, Any]:
