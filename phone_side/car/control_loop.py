@@ -221,6 +221,7 @@ class ControlLoop:
         self._idle_advise_ns = max(self._advise_ns, round(1e9 / settings.idle_advise_hz))
         self._telemetry_ns = round(1e9 / settings.telemetry_hz)
         self._last_advised_ns: int | None = None  # when the last frame went to the advisor
+        self._waiting_from_m: float | None = None  # the creep's start (odometer), while waiting
         self._next_telemetry_ns = 0
         self._seq = 0
         self._last_sent_index = -1
@@ -239,6 +240,7 @@ class ControlLoop:
         them are then unknown), keep the frame sequence increasing, keep latched stops."""
         self.cache.clear()
         self.rate.reset()
+        self._waiting_from_m = None
         self._last_sent_index = -1
         self._last_reported_index = -1
 
@@ -320,17 +322,27 @@ class ControlLoop:
             waiting=waiting,
         )
         if waiting:
-            throttle = min(throttle, self._waiting_throttle())
+            throttle = min(throttle, self._waiting_throttle(inputs.odometer_m))
+        else:
+            self._waiting_from_m = None
         decision = Decision(
             mode, steering, throttle, command, decision_ahead=ahead, waiting=waiting
         )
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
 
-    def _waiting_throttle(self) -> float:
+    def _waiting_throttle(self, odometer_m: float) -> float:
         """The most throttle while waiting for advice: slow enough that a frame taken now is
         still within the reach when its answer comes, and the decision not too near (slower
-        the slower the advisor, down to a stop)."""
+        the slower the advisor); none once the car is the reach past where it began to wait,
+        or past the frame of the newest answer since, so an advisor that never answers
+        leaves the car standing short of the decision rather than creeping into it."""
         reach_m = min(self.settings.advice_reach_m, self.settings.wait_reach_m)
+        start_m = odometer_m if self._waiting_from_m is None else self._waiting_from_m
+        if self.cache.answered_odometer_m is not None:
+            start_m = max(start_m, self.cache.answered_odometer_m)
+        self._waiting_from_m = start_m
+        if odometer_m >= start_m + reach_m:
+            return 0.0
         speed_mps = reach_m / max(1e-9, self._answer_time_ns() / 1e9)
         return min(1.0, speed_mps / self.settings.full_throttle_speed_mps)
 

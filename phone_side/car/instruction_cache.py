@@ -198,6 +198,7 @@ class InstructionCache:
         self.last_answer_ns: int | None = None  # car clock when the advisor last answered
         # how long answers take (capture to arrival, smoothed), to spread frames in flight
         self.answer_latency_ns: float | None = None
+        self.answered_odometer_m: float | None = None  # where the newest answer's frame was taken
         self._side: Held | None = None  # the newest LEFT / RIGHT held, for `side()`
         self._logged_causes: set[str] = set()
 
@@ -207,6 +208,7 @@ class InstructionCache:
         to the frames of earlier episodes are still known as late."""
         self._side = None
         self.answer_latency_ns = None
+        self.answered_odometer_m = None
         self._answers.clear()
         self.sent.forget_all()
 
@@ -240,6 +242,7 @@ class InstructionCache:
         # and those of the older frames still waiting (a server may drop superseded frames).
         self.sent.mark_answered(seq)
         self.last_answer_ns = now_ns
+        odometer_m = self.answered_odometer_m = self.sent.odometer_at(seq, t_capture_ns)
         latency_ns = now_ns - t_capture_ns
         smoothed = self.answer_latency_ns
         self.answer_latency_ns = (
@@ -253,7 +256,6 @@ class InstructionCache:
             )
         self.accepted += 1
         if instruction.command is not None:
-            odometer_m = self.sent.odometer_at(seq, t_capture_ns)
             reach_m = self.reach_m if instruction.valid_for_m is None else instruction.valid_for_m
             then = None
             if instruction.then_command is not None and self.use_then:

@@ -250,6 +250,23 @@ def test_waiting_on_a_slow_advisor_drives_no_farther_than_the_reach_per_answer(
     assert report.decision.throttle == pytest.approx(0.25, rel=0.01)  # 2 m per 8 s at 1 m/s
 
 
+def test_an_advisor_that_never_answers_leaves_the_car_standing_short_of_the_decision() -> None:
+    rig = Rig(DECISION, wait_throttle_scale=1.0, wait_reach_m=1.0, full_throttle_speed_mps=1.0,
+              max_age_s=4.0)  # fmt: skip  # no answer yet: 1 m per 4 s (max age)
+    lag_m = 3 * 0.8 * TICK_S  # the odometer lags the command: up to three ticks at most speed
+    throttles = [rig.tick().decision.throttle for _ in range(300)]  # 10 s, no answer
+    assert throttles[0] == pytest.approx(0.25) and throttles[-1] == 0.0
+    assert 1.0 <= rig.loop.odometer.distance_m() < 1.0 + lag_m
+    job = rig.link.frames[-1]  # taken where the car stands
+    frame_m = rig.loop.cache.sent.odometer_at(job.seq, job.t_capture_ns)
+    rig.link.answer(job, Command.RIGHT, valid_for_m=0.0)  # holds to here: the wait goes on
+    decisions = [rig.tick().decision for _ in range(300)]
+    assert decisions[-1].waiting and decisions[-1].throttle == 0.0
+    assert frame_m + 1.0 <= rig.loop.odometer.distance_m() < frame_m + 1.0 + lag_m, (
+        "the reach past the newest answer's frame, then none"
+    )
+
+
 def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
     rig = Rig(DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0)  # dead reckoning
     rig.tick()
