@@ -72,7 +72,9 @@ class Params:
     # The pitch is taken from the hallway's vanishing point where the frame shows it, within
     # this many degrees of the pitch given: a phone's mount is rarely at the angle typed in.
     pitch_search_deg: float = 6.0
-    pitch_trusted_deg: float = 2.5  # an estimate this close to the given pitch keeps it
+    # One frame's estimate this close to the given pitch keeps the given one (the estimate's
+    # own error on frames with an obstacle); a calibration over many frames is used as it is.
+    pitch_trusted_deg: float = 2.5
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -95,6 +97,7 @@ class Analysis:
     right_gap_m: float | None = None
     hallway_width_m: float | None = None
     pitch_down_deg: float | None = None  # the camera pitch the floor was measured with
+    horizon_pitch_deg: float | None = None  # this frame's own estimate of it, where it has one
     # LEFT / RIGHT: metres from the capture until the car's rear is past the group decided on
     # (the answer's valid_for_m, so a late answer holds through the group it is about)
     holds_for_m: float | None = None
@@ -115,7 +118,12 @@ class Analysis:
         )
 
 
-def analyse(rgb: np.ndarray, params: Params = Params()) -> Analysis:
+def analyse(
+    rgb: np.ndarray, params: Params = Params(), pitch_down_deg: float | None = None
+) -> Analysis:
+    """`pitch_down_deg`: the camera's pitch as calibrated over earlier frames of the same
+    camera (`advisor_server.calibration`), used as it is; None: this frame's own estimate,
+    where it lies at least `pitch_trusted_deg` off the one given, else the one given."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or min(rgb.shape[:2]) < 16:
         return Analysis(None, 0.0, "bad_image")
     height, width = rgb.shape[:2]
@@ -123,9 +131,15 @@ def analyse(rgb: np.ndarray, params: Params = Params()) -> Analysis:
     boundary, rise = free_space_boundary(not_floor)
     solid = _near_boundary(strong, boundary)
     wallish = _near_boundary(baseboard, boundary)
-    pitch = horizon_pitch_deg(boundary, width, height, params)
-    if pitch is not None:
-        params = dataclasses.replace(params, camera_pitch_down_deg=pitch)
+    estimate = horizon_pitch_deg(boundary, width, height, params)
+    if (
+        pitch_down_deg is None
+        and estimate is not None
+        and abs(estimate - params.camera_pitch_down_deg) >= params.pitch_trusted_deg
+    ):
+        pitch_down_deg = estimate
+    if pitch_down_deg is not None:
+        params = dataclasses.replace(params, camera_pitch_down_deg=pitch_down_deg)
     ground = GroundCamera(width, height, params)
     forward, left, seen = ground.project(boundary)
     at_bottom = boundary >= height - 1
@@ -136,7 +150,9 @@ def analyse(rgb: np.ndarray, params: Params = Params()) -> Analysis:
         hallway = Hallway(0.0, half, -half, params.max_range_m, 0, (-spread, spread))
     blobs = find_blobs(forward, left, seen, np.where(solid, rise, 0), hallway, params)
     return dataclasses.replace(
-        decide(blobs, hallway, ground, params), pitch_down_deg=params.camera_pitch_down_deg
+        decide(blobs, hallway, ground, params),
+        pitch_down_deg=params.camera_pitch_down_deg,
+        horizon_pitch_deg=estimate,
     )
 
 
@@ -302,9 +318,8 @@ def horizon_pitch_deg(
     straight boundary line in its half of the frame (RANSAC), the left one rising to the
     right and the right one to the left; their crossing, the vanishing point, lies on the
     horizon. None where either line is missing, the crossing is far off centre (the car is
-    turned, or the lines are something else), or the pitch is within `pitch_trusted_deg` of
-    the one given (the estimate's own error on frames with an obstacle) or further than
-    `pitch_search_deg` from it."""
+    turned, or the lines are something else), or the pitch is further than `pitch_search_deg`
+    from the one given."""
     columns = np.arange(width, dtype=np.float64) + 0.5
     usable = (boundary > 2) & (boundary < height - 2)
     rng = np.random.default_rng(0)  # deterministic: the same frame, the same answer
@@ -320,10 +335,7 @@ def horizon_pitch_deg(
     row = slope_l * column + row0_l + 0.5 + params.row_offset_px
     focal_px = (width / 2) / math.tan(math.radians(params.fov_deg) / 2)
     pitch = math.degrees(math.atan((height / 2 - row) / focal_px))
-    off = abs(pitch - params.camera_pitch_down_deg)
-    if not params.pitch_trusted_deg <= off <= params.pitch_search_deg:
-        return None
-    return pitch
+    return pitch if abs(pitch - params.camera_pitch_down_deg) <= params.pitch_search_deg else None
 
 
 def _edge_line(

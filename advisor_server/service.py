@@ -271,7 +271,9 @@ class AdvisorServer:
             self._dropped(err.reason, f"from {raw.vehicle} seq {frame.seq}: {err}")
             return
         self.vehicles.frame_seen(frame)
-        request = AdviceRequest(frame.image, rgb, self.prompt, frame.meta, frame.camera)
+        request = AdviceRequest(
+            frame.image, rgb, self.prompt, frame.meta, frame.camera, frame.vehicle
+        )
         t_model_ns = time.monotonic_ns()
 
         def answer(advice: Advice) -> None:

@@ -8,8 +8,10 @@ ahead: LEFT or RIGHT matters) and `middle` (no blocking group within the oracle'
 preset). `--split test` scores the generalization suite's generated scenes instead (one drive
 each, the phone rig, the geometry the car sends with each frame) over all frames, `other`
 (a group nearer than 0.3 m or being passed) included. Where the first command is right, the
-next decision (then_command) is compared with the oracle's too. `--json` adds one JSON line;
-it also reports the analysis time per frame.
+next decision (then_command) is compared with the oracle's too. Each drive calibrates the
+camera's pitch over its frames, as the server does per car (advisor_server.calibration); the
+agreement of each frame analysed alone, as before that, is the baseline beside it. `--json`
+adds one JSON line; it also reports the analysis time per frame.
 
     python -m bench.vision_agreement [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
                                      [--lighting normal,dim,backlight] [--split val|test]
@@ -26,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from advisor_server.backends.vision import params_for
+from advisor_server.calibration import PitchCalibration
 from advisor_server.freespace import Params, analyse
 from bench.report import add_json_flag, emit_json
 from phone_side.car.camera_profiles import get_profile
@@ -44,6 +47,7 @@ def measure(
     every_frame: bool = False,
 ) -> dict[str, Any]:
     counts: dict[tuple[str, str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
+    alone: collections.Counter[str] = collections.Counter()  # agreeing frames, each analysed alone
     # the next decision where the first is right: (the oracle's, the analysis's), "-" for none
     then: collections.Counter[tuple[str, str]] = collections.Counter()
     seconds, analysed = 0.0, 0
@@ -55,12 +59,15 @@ def measure(
                 frames = oracle_frames(
                     scenario, seed, every, lighting, camera=camera, every_frame=every_frame
                 )
+                pitch = PitchCalibration()  # one car, one mount: one drive
                 for frame in frames:
                     category, truth, rgb = frame.category, frame.command, frame.rgb
                     start = time.perf_counter()
-                    analysis = analyse(rgb, params)
+                    analysis = analyse(rgb, params, pitch.pitch_down_deg(None))
                     seconds += time.perf_counter() - start
                     analysed += 1
+                    pitch.add(None, analysis.horizon_pitch_deg)
+                    alone[category] += analyse(rgb, params).command is truth
                     command = analysis.command
                     if command is truth:
                         then[(_word(frame.then_command), _word(analysis.then_command))] += 1
@@ -89,10 +96,17 @@ def measure(
             seen = sum(r["frames"] for r in picked)
             agree = sum(r["agree"] for r in picked)
             totals[lighting][category] = round(agree / seen, 3) if seen else None
+    frames_by_category: collections.Counter[str] = collections.Counter()
+    for row in rows:
+        frames_by_category[row["category"]] += row["frames"]
+    alone_rates = {
+        category: round(alone[category] / frames, 3)
+        for category, frames in sorted(frames_by_category.items())
+    }
     ms = round(1000 * seconds / max(analysed, 1), 2)
     return {
         "rows": rows, "totals": totals, "then": _then_totals(then), "seeds": seeds,
-        "every": every, "ms_per_frame": ms,
+        "every": every, "ms_per_frame": ms, "frame_alone": alone_rates,
     }  # fmt: skip
 
 
@@ -159,6 +173,9 @@ def main() -> int:
         )
     for lighting, total in result["totals"].items():
         print(f"{lighting}: " + ", ".join(f"{k} {v}" for k, v in total.items()))
+    print("each frame alone (no calibrated pitch), all lightings: " + ", ".join(
+        f"{k} {v}" for k, v in result["frame_alone"].items()
+    ))  # fmt: skip
     print("next decision, where the first is right: " + ", ".join(
         f"{k} {v}" for k, v in result["then"].items()
     ))  # fmt: skip

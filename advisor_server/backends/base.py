@@ -28,6 +28,7 @@ class AdviceRequest:
     prompt: str
     meta: dict[str, Any] | None = None
     camera: dict[str, float] | None = None  # the frame's camera geometry, when the car sent it
+    vehicle: str | None = None  # the car that sent it
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

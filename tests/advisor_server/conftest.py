@@ -51,7 +51,7 @@ def frame(vehicle: str, seq: int, meta: dict[str, Any] | None = None, image: byt
 
 class FakeBackend:
     """Answers `meta["answer"]` (or LEFT) after `meta["delay_s"]` (or `delay_s`); records
-    how many calls run at once, overall and per vehicle (`meta["vehicle"]`)."""
+    how many calls run at once, overall and per vehicle."""
 
     name = "fake"
     model = "fake-1"
@@ -71,7 +71,7 @@ class FakeBackend:
 
     async def advise(self, request: AdviceRequest) -> Advice:
         meta = request.meta or {}
-        who = str(meta.get("vehicle", ""))
+        who = request.vehicle or ""  # the service says which car sent the frame
         self.calls += 1
         self.running += 1
         self.running_by[who] = self.running_by.get(who, 0) + 1

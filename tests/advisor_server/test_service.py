@@ -64,7 +64,7 @@ def test_many_vehicles_each_get_their_latest_frame_answered(start_server: Start,
     vehicles = [f"car-{i}" for i in range(24)]
     for seq in range(1, 6):
         for vehicle in vehicles:
-            car.send(frame(vehicle, seq, {"vehicle": vehicle}))
+            car.send(frame(vehicle, seq))
     answers: dict[str, list[int]] = {v: [] for v in vehicles}
     deadline = time.monotonic() + 10
     while any(5 not in seqs for seqs in answers.values()) and time.monotonic() < deadline:
@@ -78,7 +78,7 @@ def test_many_vehicles_each_get_their_latest_frame_answered(start_server: Start,
 def test_slow_backend_keeps_only_the_latest_frame(start_server: Start, car: Car) -> None:
     server = start_server(FakeBackend(delay_s=0.3))
     for seq in range(1, 11):
-        car.send(frame("car-1", seq, {"vehicle": "car-1"}))
+        car.send(frame("car-1", seq))
         time.sleep(0.02)
     answers = car.collect(3, timeout_s=2)
     assert [a.frame_seq for a in answers][-1] == 10
@@ -90,11 +90,11 @@ def test_slow_backend_keeps_only_the_latest_frame(start_server: Start, car: Car)
 
 def test_a_slow_vehicle_never_delays_another(start_server: Start, car: Car) -> None:
     start_server(FakeBackend(), max_concurrency=4)
-    car.send(frame("slow", 1, {"vehicle": "slow", "delay_s": 1.5}))
+    car.send(frame("slow", 1, {"delay_s": 1.5}))
     time.sleep(0.05)
     t0 = time.monotonic()
     for seq in range(1, 6):
-        car.send(frame("fast", seq, {"vehicle": "fast"}))
+        car.send(frame("fast", seq))
         (answer,) = car.collect(1, timeout_s=2)
         assert (answer.vehicle, answer.frame_seq) == ("fast", seq)
     assert time.monotonic() - t0 < 1.0
@@ -108,7 +108,7 @@ def test_inflight_per_vehicle_and_global_limits(start_server: Start, car: Car) -
     vehicles = ["a", "b", "c", "d"]
     for seq in range(1, 13):
         for vehicle in vehicles:
-            car.send(frame(vehicle, seq, {"vehicle": vehicle}))
+            car.send(frame(vehicle, seq))
         time.sleep(0.03)
     assert wait_until(lambda: backend.running == 0 and backend.calls >= 8, 5)
     assert backend.max_running == 3
@@ -122,7 +122,7 @@ def test_pipelining_runs_k_requests_of_one_vehicle(start_server: Start, car: Car
     backend = FakeBackend(delay_s=0.2)
     start_server(backend, max_inflight=2, max_concurrency=8)
     for seq in range(1, 16):
-        car.send(frame("car-1", seq, {"vehicle": "car-1"}))
+        car.send(frame("car-1", seq))
         time.sleep(0.02)
     assert wait_until(lambda: backend.running == 0 and backend.calls >= 3, 5)
     assert backend.max_running_by["car-1"] == 2

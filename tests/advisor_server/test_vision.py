@@ -174,6 +174,52 @@ def test_a_mount_pitched_otherwise_is_measured_from_the_vanishing_point(pitch_de
     assert analyse(frame(-6.0)[0], given).pitch_down_deg == 6.0
 
 
+def test_the_backend_calibrates_each_cars_pitch_over_its_frames() -> None:
+    """A mount 1.5 degrees off the pitch the car gives is within one frame's own error, so a
+    frame alone keeps the given pitch and puts the cone too far; after a few frames the car's
+    calibrated pitch puts it where it is, for that car and camera only."""
+    import dataclasses
+
+    from advisor_server.backends.vision import params_for
+    from advisor_server.calibration import MIN_ESTIMATES
+    from advisor_server.freespace import Params
+    from phone_side.lab.sim.hallway_sim import HallwaySim
+    from phone_side.lab.sim.scenario import CameraMount, load_scenario
+
+    camera = {"hfov_deg": 101.0, "height_m": 0.18, "pitch_deg": -6.0}
+    given = params_for(Params(), camera)
+    scene = dataclasses.replace(load_scenario("S010"), camera=CameraMount(pitch_deg=-7.5))
+    with HallwaySim(scene, camera="iphone") as sim:
+        jpeg = encode_jpeg(sim.reset(0), 85)
+        truth = 2.46 - (sim.pose[0] + sim.car.half_length_m)  # the cone, ahead
+    rgb = decode_jpeg(jpeg)
+    alone = analyse(rgb, given)
+    assert alone.pitch_down_deg == 6.0 and alone.horizon_pitch_deg is not None
+    assert abs(alone.horizon_pitch_deg - 7.5) < 0.5
+    calibrated = analyse(rgb, given, alone.horizon_pitch_deg)
+
+    def nearest(result: Analysis) -> float:
+        return min(b.ahead_m for b in result.blobs)
+
+    assert abs(nearest(alone) - truth) > 0.3 and abs(nearest(calibrated) - truth) < 0.2
+
+    async def ask() -> list[Advice]:
+        backend = VisionBackend(workers=1)
+        try:
+            answers = []
+            for vehicle in ["car-1"] * (MIN_ESTIMATES + 1) + ["car-2"]:
+                request = AdviceRequest(jpeg, rgb, "unused", camera=camera, vehicle=vehicle)
+                answers.append(await backend.advise(request))
+            return answers
+        finally:
+            await backend.close()
+
+    answers = asyncio.run(ask())
+    assert all(a.valid_for_m == alone.holds_for_m for a in answers[:MIN_ESTIMATES])
+    assert answers[MIN_ESTIMATES].valid_for_m == calibrated.holds_for_m != alone.holds_for_m
+    assert answers[-1].valid_for_m == alone.holds_for_m, "another car is not calibrated yet"
+
+
 def test_a_checker_floors_dark_squares_are_floor() -> None:
     """A floor of two looks (light and dark squares) is floor in both; a wall of another
     colour above it is not."""
