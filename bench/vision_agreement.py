@@ -47,7 +47,8 @@ def measure(
     every_frame: bool = False,
 ) -> dict[str, Any]:
     counts: dict[tuple[str, str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
-    alone: collections.Counter[str] = collections.Counter()  # agreeing frames, each analysed alone
+    # per category, (agreeing, all) frames with each frame analysed alone: the baseline
+    alone: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])
     # the next decision where the first is right: (the oracle's, the analysis's), "-" for none
     then: collections.Counter[tuple[str, str]] = collections.Counter()
     seconds, analysed = 0.0, 0
@@ -67,7 +68,8 @@ def measure(
                     seconds += time.perf_counter() - start
                     analysed += 1
                     pitch.add(None, analysis.horizon_pitch_deg)
-                    alone[category] += analyse(rgb, params).command is truth
+                    alone[category][0] += analyse(rgb, params).command is truth
+                    alone[category][1] += 1
                     command = analysis.command
                     if command is truth:
                         then[(_word(frame.then_command), _word(analysis.then_command))] += 1
@@ -96,13 +98,7 @@ def measure(
             seen = sum(r["frames"] for r in picked)
             agree = sum(r["agree"] for r in picked)
             totals[lighting][category] = round(agree / seen, 3) if seen else None
-    frames_by_category: collections.Counter[str] = collections.Counter()
-    for row in rows:
-        frames_by_category[row["category"]] += row["frames"]
-    alone_rates = {
-        category: round(alone[category] / frames, 3)
-        for category, frames in sorted(frames_by_category.items())
-    }
+    alone_rates = {category: round(a / c, 3) for category, (a, c) in sorted(alone.items())}
     ms = round(1000 * seconds / max(analysed, 1), 2)
     return {
         "rows": rows, "totals": totals, "then": _then_totals(then), "seeds": seeds,

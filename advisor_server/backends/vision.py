@@ -1,6 +1,6 @@
 """The weight-free baseline: OpenCV free-space analysis (`advisor_server.freespace`).
 
-The embedded default: no model, no GPU, about 2 ms a frame, and a fallback when the
+The embedded default: no model, no GPU, about 4 ms a frame, and a fallback when the
 model is down. Runs on worker threads (OpenCV releases the GIL). The floor is measured with
 the camera geometry the frame carries (field of view, height, pitch); a frame without one is
 taken to come from the simulator's own camera (freespace.Params' defaults). A LEFT or RIGHT
