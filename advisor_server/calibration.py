@@ -8,7 +8,12 @@ sight) and then with an error of about 2.5 degrees where an obstacle hides part 
 frame to frame, so the median of the estimates of many frames of one camera is much steadier
 than any one of them: on 16 of the generalization suite's val scenes (two of each family,
 true pitches 3 to 11 degrees) it lay within 0.35 degrees of the truth in each of the 15 where
-any frame gave an estimate.
+any frame gave an estimate. Frames in a row show one view, so their errors repeat: the
+first five of a backlit zigzag drive lay 1.3-3.5 degrees where the mount was at 6 (the glare
+of the window ahead fills the far end; not traced further). So the median is used only where
+most estimates agree (the middle half within `MAX_SPREAD_DEG`); else each frame decides
+alone, as it does for a remounted phone until its new estimates outnumber the old three to
+one.
 """
 
 from __future__ import annotations
@@ -19,12 +24,13 @@ from collections.abc import Hashable
 
 MIN_ESTIMATES = 5  # fewer, and a frame's own estimate decides as before
 KEPT_ESTIMATES = 100  # the newest per camera: a remounted phone is followed within these
+MAX_SPREAD_DEG = 1.0  # of the middle half (a frame's own error on obstacles: about 2.5)
 KEPT_CAMERAS = 256  # the cameras remembered, the least recently seen forgotten first
 
 
 class PitchCalibration:
     """The median of the newest pitch estimates per camera (a key: the vehicle and the mount
-    it says it has), once there are enough of them."""
+    it says it has), once there are enough of them and they agree."""
 
     def __init__(self) -> None:
         self._estimates: collections.OrderedDict[Hashable, collections.deque[float]] = (
@@ -44,8 +50,12 @@ class PitchCalibration:
         estimates.append(pitch_down_deg)
 
     def pitch_down_deg(self, camera: Hashable) -> float | None:
-        """The calibrated pitch, or None while fewer than MIN_ESTIMATES frames gave one."""
+        """The calibrated pitch; None while fewer than MIN_ESTIMATES frames gave one or the
+        middle half of them spreads over more than MAX_SPREAD_DEG."""
         estimates = self._estimates.get(camera)
         if estimates is None or len(estimates) < MIN_ESTIMATES:
+            return None
+        quartiles = statistics.quantiles(estimates, n=4, method="inclusive")
+        if quartiles[2] - quartiles[0] > MAX_SPREAD_DEG:
             return None
         return statistics.median(estimates)

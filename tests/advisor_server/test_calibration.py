@@ -7,6 +7,7 @@ import pytest
 from advisor_server.calibration import (
     KEPT_CAMERAS,
     KEPT_ESTIMATES,
+    MAX_SPREAD_DEG,
     MIN_ESTIMATES,
     PitchCalibration,
 )
@@ -23,11 +24,28 @@ def test_the_median_once_enough_frames_gave_an_estimate() -> None:
     assert calibration.pitch_down_deg("another car") is None
 
 
+def test_estimates_that_disagree_calibrate_nothing_until_most_agree() -> None:
+    """A backlit zigzag drive's first estimates: 3.5, 3.2, 2.0, 2.0 and 1.3 degrees where
+    the mount is at 6. Their median would be used on every frame, where each frame alone
+    uses only its own."""
+    calibration = PitchCalibration()
+    for pitch in (3.5, 3.2, 2.0, 2.0, 1.3):
+        calibration.add("car", pitch)
+    assert calibration.pitch_down_deg("car") is None
+    for _ in range(15):
+        calibration.add("car", 6.0)
+    assert calibration.pitch_down_deg("car") == 6.0
+    assert MAX_SPREAD_DEG < 2.5, "the calibration must be tighter than one frame's own error"
+
+
 def test_only_the_newest_estimates_count_so_a_remounted_phone_is_followed() -> None:
     calibration = PitchCalibration()
     for _ in range(KEPT_ESTIMATES):
         calibration.add("car", 6.0)
     for _ in range(KEPT_ESTIMATES // 2 + 1):
+        calibration.add("car", 9.0)
+    assert calibration.pitch_down_deg("car") is None, "old and new mount disagree"
+    for _ in range(KEPT_ESTIMATES // 4):
         calibration.add("car", 9.0)
     assert calibration.pitch_down_deg("car") == 9.0
 
