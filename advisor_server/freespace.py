@@ -131,7 +131,7 @@ def analyse(
     boundary, rise = free_space_boundary(not_floor)
     solid = _near_boundary(strong, boundary)
     wallish = _near_boundary(baseboard, boundary)
-    estimate = horizon_pitch_deg(boundary, wallish, width, height, params)
+    estimate = horizon_pitch_deg(boundary, width, height, params)
     if (
         pitch_down_deg is None
         and estimate is not None
@@ -312,27 +312,20 @@ EDGE_SLOPES = (0.08, 3.0)  # |rows per column| of a wall's foot seen from inside
 
 
 def horizon_pitch_deg(
-    boundary: np.ndarray, wall_foot: np.ndarray, width: int, height: int, params: Params
+    boundary: np.ndarray, width: int, height: int, params: Params
 ) -> float | None:
     """The pitch (degrees down) at which the two walls' feet meet on the horizon: each is a
     straight boundary line in its half of the frame (RANSAC), the left one rising to the
     right and the right one to the left; their crossing, the vanishing point, lies on the
-    horizon. A half's line is first sought among its baseboard columns (`wall_foot`: a wall's
-    foot already, so half the columns will do), then among all: else a line through the
-    bases of obstacles along one side can win. None where either line is missing, the
-    crossing is far off centre (the car is turned, or the lines are something else), or the
-    pitch is further than `pitch_search_deg` from the one given."""
+    horizon. None where either line is missing, the crossing is far off centre (the car is
+    turned, or the lines are something else), or the pitch is further than `pitch_search_deg`
+    from the one given."""
     columns = np.arange(width, dtype=np.float64) + 0.5
     usable = (boundary > 2) & (boundary < height - 2)
     rng = np.random.default_rng(0)  # deterministic: the same frame, the same answer
     least = max(8, round(EDGE_MIN_SHARE * width))
-
-    def line(side: np.ndarray, sign: float) -> tuple[float, float] | None:
-        feet = _edge_line(columns, boundary, usable & side & wall_foot, sign, least // 2, rng)
-        return feet or _edge_line(columns, boundary, usable & side, sign, least, rng)
-
-    left = line(columns < width / 2, -1.0)
-    right = line(columns >= width / 2, 1.0)
+    left = _edge_line(columns, boundary, usable & (columns < width / 2), -1.0, least, rng)
+    right = _edge_line(columns, boundary, usable & (columns >= width / 2), 1.0, least, rng)
     if left is None or right is None:
         return None
     (slope_l, row0_l), (slope_r, row0_r) = left, right

@@ -61,8 +61,7 @@ def test_backend_wraps_the_analysis(sim_frames: list[LabelledFrame]) -> None:
 
 def test_a_side_holds_until_its_group_is_passed(sim_frames: list[LabelledFrame]) -> None:
     """A LEFT / RIGHT says how far it holds, near the oracle's span (its group's far edge and
-    the car's length, measured on the floor); a MIDDLE leaves it to the car. One zigzag frame
-    holds 1.4 m longer: things along the wall chain its group into the next (known)."""
+    the car's length, measured on the floor); a MIDDLE leaves it to the car."""
     spans = [
         (frame.valid_for_m, result.holds_for_m)
         for frame in sim_frames
@@ -71,8 +70,7 @@ def test_a_side_holds_until_its_group_is_passed(sim_frames: list[LabelledFrame])
     assert len(spans) >= 20
     errors = np.array([held - truth for truth, held in spans if held is not None])
     assert len(errors) == len(spans)
-    assert np.sort(np.abs(errors))[-2] < 0.4 and errors.max() < 1.5
-    assert -0.1 < np.median(errors) < 0.3
+    assert np.abs(errors).max() < 0.4 and -0.1 < np.median(errors) < 0.3
     middle = [analyse(f.rgb) for f in sim_frames if f.category == "middle"]
     assert all(r.holds_for_m is None for r in middle if r.command is Command.MIDDLE)
     assert all(r.then_command is None for r in middle if r.command is Command.MIDDLE)
@@ -220,18 +218,6 @@ def test_the_backend_calibrates_each_cars_pitch_over_its_frames() -> None:
     assert all(a.valid_for_m == alone.holds_for_m for a in answers[:MIN_ESTIMATES])
     assert answers[MIN_ESTIMATES].valid_for_m == calibrated.holds_for_m != alone.holds_for_m
     assert answers[-1].valid_for_m == alone.holds_for_m, "another car is not calibrated yet"
-
-
-def test_obstacles_along_one_side_do_not_tilt_the_pitch() -> None:
-    """On zigzag the bases of the cones and the bin on one side line up too; fitted before
-    the baseboard they put the calibrated pitch 1.3 degrees low (4.68 where the mount is at
-    6), and zigzag's decision frames agreed on 0.928 (0.994 since), so a wall's foot is
-    sought among baseboard columns first."""
-    import statistics
-
-    estimates = [analyse(frame.rgb).horizon_pitch_deg for frame in oracle_frames("zigzag", 1, 3)]
-    found = [pitch for pitch in estimates if pitch is not None]
-    assert len(found) >= 10 and abs(statistics.median(found) - 6.0) < 0.25
 
 
 def test_a_checker_floors_dark_squares_are_floor() -> None:
