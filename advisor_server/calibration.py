@@ -9,7 +9,7 @@ frame to frame, so the median of the estimates of many frames of one camera is m
 than any one of them: on 16 of the generalization suite's val scenes (two of each family,
 true pitches 3 to 11 degrees) it lay within 0.35 degrees of the truth in each of the 15 where
 any frame gave an estimate. Frames in a row show one view, so their errors repeat: the
-first five of a backlit zigzag drive lay 1.3-3.5 degrees where the mount was at 6 (the glare
+first five of a backlit zigzag drive lay 1.2-3.5 degrees where the mount was at 6 (the glare
 of the window ahead fills the far end; not traced further). So the median is used only where
 most estimates agree (the middle half within `MAX_SPREAD_DEG`); else each frame decides
 alone, as it does for a remounted phone until its new estimates outnumber the old three to

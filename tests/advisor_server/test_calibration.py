@@ -25,11 +25,11 @@ def test_the_median_once_enough_frames_gave_an_estimate() -> None:
 
 
 def test_estimates_that_disagree_calibrate_nothing_until_most_agree() -> None:
-    """A backlit zigzag drive's first estimates: 3.5, 3.2, 2.0, 2.0 and 1.3 degrees where
+    """A backlit zigzag drive's first estimates: 3.5, 3.2, 2.0, 2.0 and 1.2 degrees where
     the mount is at 6. Their median would be used on every frame, where each frame alone
     uses only its own."""
     calibration = PitchCalibration()
-    for pitch in (3.5, 3.2, 2.0, 2.0, 1.3):
+    for pitch in (3.5, 3.2, 2.0, 2.0, 1.2):
         calibration.add("car", pitch)
     assert calibration.pitch_down_deg("car") is None
     for _ in range(15):
