@@ -7,7 +7,6 @@ import pytest
 from advisor_server.calibration import (
     KEPT_CAMERAS,
     KEPT_ESTIMATES,
-    MAX_SPREAD_DEG,
     MIN_ESTIMATES,
     PitchCalibration,
 )
@@ -35,7 +34,15 @@ def test_estimates_that_disagree_calibrate_nothing_until_most_agree() -> None:
     for _ in range(15):
         calibration.add("car", 6.0)
     assert calibration.pitch_down_deg("car") == 6.0
-    assert MAX_SPREAD_DEG < 2.5, "the calibration must be tighter than one frame's own error"
+
+
+def test_estimates_as_rough_as_one_frames_own_calibrate_nothing() -> None:
+    """Spread as widely as one frame's own error (about 2.5 degrees), the median is no better
+    than a frame alone."""
+    calibration = PitchCalibration()
+    for k in range(KEPT_ESTIMATES):
+        calibration.add("car", 6.0 + 2.5 * (k % 4) / 3 - 1.25)  # evenly over 4.75-7.25
+    assert calibration.pitch_down_deg("car") is None
 
 
 def test_only_the_newest_estimates_count_so_a_remounted_phone_is_followed() -> None:
