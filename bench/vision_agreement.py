@@ -11,10 +11,13 @@ each, the phone rig, the geometry the car sends with each frame) over all frames
 next decision (then_command) is compared with the oracle's too. Each drive calibrates the
 camera's pitch over its frames, as the server does per car (advisor_server.calibration); the
 agreement of each frame analysed alone, as before that, is the baseline beside it. `--json`
-adds one JSON line; it also reports the analysis time per frame.
+adds one JSON line; it also reports the analysis time per frame. `--cache DIR` keeps the drives'
+frames there, so a second run scores the same frames in a fraction of the time: driving is
+most of it.
 
     python -m bench.vision_agreement [--seeds 4] [--every 3] [--scenarios S010,S110,S011,zigzag]
                                      [--lighting normal,dim,backlight] [--split val|test]
+                                     [--cache DIR]
 """
 
 from __future__ import annotations
@@ -30,9 +33,9 @@ from typing import Any
 from advisor_server.backends.vision import params_for
 from advisor_server.calibration import PitchCalibration
 from advisor_server.freespace import Params, analyse
+from bench.frame_cache import labelled_frames
 from bench.report import add_json_flag, emit_json
 from phone_side.car.camera_profiles import get_profile
-from phone_side.lab.sim.labelled import oracle_frames
 from shared import Command
 
 CATEGORIES = ("decide", "middle", "other")
@@ -45,6 +48,7 @@ def measure(
     lightings: tuple[str | None, ...] = ("normal",),
     camera: str = "sim",
     every_frame: bool = False,
+    cache: Path | None = None,
 ) -> dict[str, Any]:
     counts: dict[tuple[str, str, str], list[int]] = collections.defaultdict(lambda: [0, 0])
     # per category, (agreeing, all) frames with each frame analysed alone: the baseline
@@ -57,8 +61,8 @@ def measure(
     for lighting in lightings:
         for scenario in scenarios:
             for seed in range(seeds):
-                frames = oracle_frames(
-                    scenario, seed, every, lighting, camera=camera, every_frame=every_frame
+                frames = labelled_frames(
+                    cache, scenario, seed, every, lighting, camera, every_frame
                 )
                 pitch = PitchCalibration()  # one car, one mount: one drive
                 for frame in frames:
@@ -128,7 +132,7 @@ def _then_totals(then: collections.Counter[tuple[str, str]]) -> dict[str, int]:
     }
 
 
-def measure_split(split: str, every: int) -> dict[str, Any]:
+def measure_split(split: str, every: int, cache: Path | None = None) -> dict[str, Any]:
     """One oracle drive through each of the generalization suite's scenes of `split`, seen by
     the phone rig, every frame scored."""
     import tempfile
@@ -142,7 +146,7 @@ def measure_split(split: str, every: int) -> dict[str, Any]:
             for family, count in GENERALIZATION_SCENES
             for path in write_scenes(Path(tmp), family, split, range(count))
         ]
-        return measure(paths, 1, every, (None,), camera="iphone", every_frame=True)
+        return measure(paths, 1, every, (None,), camera="iphone", every_frame=True, cache=cache)
 
 
 def main() -> int:
@@ -154,13 +158,19 @@ def main() -> int:
     parser.add_argument(
         "--split", choices=("val", "test"), help="the generalization suite's scenes instead"
     )
+    parser.add_argument(
+        "--cache", type=Path, metavar="DIR",
+        help="keep the drives' frames here and reuse them (bench/frame_cache.py)",
+    )  # fmt: skip
     add_json_flag(parser)
     args = parser.parse_args()
     if args.split:
-        result = measure_split(args.split, args.every)
+        result = measure_split(args.split, args.every, args.cache)
     else:
         lightings = tuple(args.lighting.split(","))
-        result = measure(args.scenarios.split(","), args.seeds, args.every, lightings)
+        result = measure(
+            args.scenarios.split(","), args.seeds, args.every, lightings, cache=args.cache
+        )
     print(f"{'lighting':>9} {'scenario':>18} {'category':>8} {'frames':>6} {'agree':>6}")
     for row in result["rows"]:
         print(
