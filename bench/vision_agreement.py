@@ -33,9 +33,9 @@ from typing import Any
 from advisor_server.backends.vision import params_for
 from advisor_server.calibration import PitchCalibration
 from advisor_server.freespace import Params, analyse
-from bench.frame_cache import labelled_frames
 from bench.report import add_json_flag, emit_json
 from phone_side.car.camera_profiles import get_profile
+from phone_side.lab.sim.frame_cache import labelled_frames
 from shared import Command
 
 CATEGORIES = ("decide", "middle", "other")
@@ -160,7 +160,7 @@ def main() -> int:
     )
     parser.add_argument(
         "--cache", type=Path, metavar="DIR",
-        help="keep the drives' frames here and reuse them (bench/frame_cache.py)",
+        help="keep the drives' frames here and reuse them (phone_side/lab/sim/frame_cache.py)",
     )  # fmt: skip
     add_json_flag(parser)
     args = parser.parse_args()

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-import phone_side.lab.sim
 import shared
 from phone_side.lab.sim.labelled import LabelledFrame, oracle_frames
 from phone_side.lab.sim.scenario import scenario_path
@@ -69,9 +68,7 @@ def _key(scenario: str, settings: list[object]) -> str:
 def _source_digest() -> str:
     """What the frames depend on in code: the simulator's and the wire's sources."""
     digest = hashlib.sha256()
-    for package in (phone_side.lab.sim, shared):
-        assert package.__file__ is not None  # a regular package, not a namespace one
-        root = Path(package.__file__).parent
+    for root in (Path(__file__).parent, Path(shared.__file__).parent):
         for source in sorted(root.rglob("*.py")):
             digest.update(str(source.relative_to(root)).encode())
             digest.update(source.read_bytes())

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import frame_cache
+from phone_side.lab.sim import frame_cache
 from phone_side.lab.sim.labelled import LabelledFrame
 from shared import Command
 
