@@ -50,7 +50,7 @@ def labelled_frames(
     if path.is_file():
         try:
             return _load(path)
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as err:
+        except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as err:
             log.warning("%s: damaged cache file, driving again: %s", path, err)
     driven = list(frames)
     _save(path, driven)

@@ -74,13 +74,16 @@ def test_other_settings_or_another_scene_file_drive_again(
     assert [seed for _, seed, *_ in drives] == [0, 1, 0]
 
 
+@pytest.mark.parametrize("damage", ["garbage", "truncated"])
 def test_a_damaged_file_is_driven_again_and_replaced(
-    tmp_path: Path, scene: str, drives: list[tuple[object, ...]], caplog: pytest.LogCaptureFixture
-) -> None:
+    tmp_path: Path, scene: str, drives: list[tuple[object, ...]],
+    caplog: pytest.LogCaptureFixture, damage: str,
+) -> None:  # fmt: skip
     cache = tmp_path / "cache"
     first = _frames(cache, scene)
     (stored,) = cache.glob("*.npz")
-    stored.write_bytes(b"not a zip")
+    whole = stored.read_bytes()
+    stored.write_bytes(b"not a zip" if damage == "garbage" else whole[: len(whole) // 2])
     with caplog.at_level(logging.WARNING):
         again = _frames(cache, scene)
     assert "damaged cache file" in caplog.text
