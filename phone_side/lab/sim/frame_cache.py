@@ -79,6 +79,14 @@ def _save(path: Path, frames: list[LabelledFrame]) -> None:
     """Written beside and renamed, so a run stopped midway leaves no half file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        _write(partial, frames)
+        partial.replace(path)
+    finally:
+        partial.unlink(missing_ok=True)  # a write that failed leaves nothing behind
+
+
+def _write(partial: Path, frames: list[LabelledFrame]) -> None:
     with partial.open("wb") as out:
         np.savez_compressed(
             out,
@@ -91,7 +99,6 @@ def _save(path: Path, frames: list[LabelledFrame]) -> None:
                 dtype=str,
             ),
         )
-    partial.replace(path)
 
 
 def _load(path: Path) -> list[LabelledFrame]:

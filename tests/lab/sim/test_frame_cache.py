@@ -74,6 +74,30 @@ def test_other_settings_or_another_scene_file_drive_again(
     assert [seed for _, seed, *_ in drives] == [0, 1, 0]
 
 
+def test_a_change_to_the_simulators_source_drives_again(
+    tmp_path: Path, scene: str, drives: list[tuple[object, ...]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cache = tmp_path / "cache"
+    _frames(cache, scene)
+    monkeypatch.setattr(frame_cache, "_source_digest", lambda: "the sources as edited")
+    _frames(cache, scene)
+    _frames(cache, scene)
+    assert len(drives) == 2
+
+
+def test_a_write_that_fails_leaves_no_file(
+    tmp_path: Path, scene: str, drives: list[tuple[object, ...]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def full_disk(partial: Path, frames: object) -> None:
+        partial.write_bytes(b"half")
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(frame_cache, "_write", full_disk)
+    with pytest.raises(OSError, match="No space"):
+        _frames(tmp_path / "cache", scene)
+    assert not list((tmp_path / "cache").iterdir())
+
+
 @pytest.mark.parametrize("damage", ["garbage", "truncated"])
 def test_a_damaged_file_is_driven_again_and_replaced(
     tmp_path: Path, scene: str, drives: list[tuple[object, ...]],
