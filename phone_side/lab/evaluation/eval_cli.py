@@ -62,6 +62,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="generalization and tuning suites: the split to run (choose settings on val, "
         "report test)",
     )
+    parser.add_argument(
+        "--scene-set",
+        type=_set_number,
+        default=0,
+        metavar="K",
+        help="generalization suite: the split's K-th set of scenes (0, the fixed set; 1, 2, ...: "
+        "as many other scenes of the same families, for when a split's set 0 is saturated)",
+    )
     parser.add_argument("--trials", type=int, default=30, help="trials per setting (30)")
     parser.add_argument(
         "--advisor",
@@ -271,6 +279,13 @@ def server_flags(args: argparse.Namespace) -> list[str]:
         if value is not None:
             given += [flag, str(value)]
     return given
+
+
+def _set_number(text: str) -> int:
+    number = int(text)
+    if number < 0:
+        raise argparse.ArgumentTypeError(f"a scene set is 0 or more, got {number}")
+    return number
 
 
 def _by_seed(results: Iterable[TrialResult]) -> list[TrialResult]:

@@ -200,15 +200,19 @@ def tuning_suite(args: argparse.Namespace) -> list[Batch]:
 def generalization_suite(args: argparse.Namespace) -> list[Batch]:
     """One trial per generated scene of the split (`--split`, test unless given) for the
     policy alone, the advisor under test and the oracle. The scenes are written to OUT/scenes
-    (the same files every time: the generator is seeded), so a failed trial can be replayed."""
+    (the same files every time: the generator is seeded), so a failed trial can be replayed.
+    `--scene-set K` takes each family's K-th run of seeds (set 0: seeds 0..count-1), so sets
+    never share a scene."""
     from phone_side.lab.sim.generate import write_scenes
 
     if args.out is None:
         raise ValueError("--suite generalization needs --out DIR (its scenes are written there)")
     under_test = args.backend if args.backend != "oracle" else "vision"
     paths: list[Path] = []
+    first = args.scene_set
     for family, count in GENERALIZATION_SCENES:
-        paths += write_scenes(args.out / "scenes", family, args.split, range(count))
+        scene_seeds = range(first * count, (first + 1) * count)
+        paths += write_scenes(args.out / "scenes", family, args.split, scene_seeds)
     seeds = (args.seed,)
     return [
         replace(_batch(f"{path.stem} {backend or 'none'}", _base(args, str(path)), backend, args),

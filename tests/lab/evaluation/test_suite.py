@@ -90,3 +90,22 @@ def test_the_generalization_suite_runs_every_scene_once_per_advisor(
     ]  # fmt: skip
     with pytest.raises(ValueError, match="needs --out"):
         suite.generalization_suite(_args("--suite", "generalization"))
+
+
+def test_another_scene_set_draws_other_scenes_of_the_same_families(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from phone_side.lab.evaluation import suite
+
+    monkeypatch.setattr(suite, "GENERALIZATION_SCENES", (("one", 2), ("dim", 1)))
+    argv = ("--suite", "generalization", "--split", "val", "--scene-set", "1")
+    batches = suite.generalization_suite(_args(*argv, "--out", str(tmp_path / "set1")))
+    assert [b.name for b in batches][::3] == [
+        "val-one-002 none", "val-one-003 none", "val-dim-001 none",
+    ]  # fmt: skip
+    set0 = suite.generalization_suite(_args(*argv[:-1], "0", "--out", str(tmp_path / "set0")))
+    assert not {b.settings.scenario.rsplit("/")[-1] for b in batches} & {
+        b.settings.scenario.rsplit("/")[-1] for b in set0
+    }, "two sets share no scene"
+    with pytest.raises(SystemExit):
+        _args(*argv[:-1], "-1")
