@@ -18,7 +18,7 @@ import threading
 
 from phone_side.car import drive_cli, record_cli
 from phone_side.lab import lerobot_cli, openbot_import
-from phone_side.lab.evaluation import demo, eval_cli
+from phone_side.lab.evaluation import demo, eval_cli, latency_plot
 from phone_side.lab.judging import judge_cli
 from phone_side.lab.sim import cli as sim_cli
 from phone_side.lab.sim import collect
@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     lab = (
         demo,
         eval_cli,
+        latency_plot,
         sim_cli,
         collect,
         train_cli,

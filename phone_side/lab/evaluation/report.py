@@ -69,7 +69,8 @@ def write_suite_outputs(
     (out / "results.md").write_text(by_family + "\n" + markdown_table(batches, summaries))
     sweep = [(b, s) for b, s in pairs if "latency" in b.name and b.settings.scenario == "zigzag"]
     if len({b.settings.latency_s for b, _ in sweep}) > 1:
-        plot_latency_sweep(out / "latency.png", sweep)
+        points = [(_series(b), b.settings.latency_s, s) for b, s in sweep]
+        plot_latency_sweep(out / "latency.png", points, "zigzag success rate (95 % CI)")
     elif len(pairs) > 1:
         plot_settings(out / "settings.png", pairs)
 
@@ -105,17 +106,19 @@ PAPER_VLM_LATENCY_S = (5.9, 7.8)
 ANCHOR = (5.0, 0.8, "Slow Brain, Fast Planner: > 80 % at 5 s")
 
 
-def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> None:
-    """Success (95 % CI) and the successes' mean time against latency, one line per series,
-    with the paper's VLM latencies shaded and the anchor's figure marked."""
+def plot_latency_sweep(
+    path: Path, sweep: Sequence[tuple[str, float, Summary]], ylabel: str
+) -> None:
+    """Success (95 % CI) and the successes' mean time against latency, one line per series
+    (each point: series, latency, summary), with the paper's VLM
+    latencies shaded and the anchor's figure marked."""
     plt = _pyplot()
     figure, (success, timing) = plt.subplots(1, 2, figsize=(11, 4))
-    for series in sorted({_series(batch) for batch, _ in sweep}):
+    for series in sorted({name for name, _, _ in sweep}):
         points = sorted(
-            ((batch.settings.latency_s, summary) for batch, summary in sweep
-             if _series(batch) == series),
+            ((latency, summary) for name, latency, summary in sweep if name == series),
             key=lambda point: point[0],
-        )  # fmt: skip
+        )
         latencies = [latency for latency, _ in points]
         rates, errors = _rates_and_error_bars([summary for _, summary in points])
         success.errorbar(latencies, rates, yerr=errors, marker="o", capsize=3, label=series)
@@ -126,7 +129,7 @@ def plot_latency_sweep(path: Path, sweep: Sequence[tuple[Batch, Summary]]) -> No
         axes.set_xlabel("advisor latency (simulation s)")
         axes.grid(alpha=0.3)
     success.scatter([ANCHOR[0]], [ANCHOR[1]], marker="v", color="black", label=ANCHOR[2])
-    success.set_ylabel("zigzag success rate (95 % CI)")
+    success.set_ylabel(ylabel)
     success.set_ylim(0, 1.05)
     success.legend(fontsize=7)
     timing.set_ylabel("mean time to goal of the successes (s)")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 Z_95 = 1.959963984540054  # two-sided 95 % normal quantile
 
@@ -73,6 +74,35 @@ class Summary:
             "frames_per_s": self.frames_per_s,
             "answered_share": self.answered_share,
         }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Summary:
+        """The inverse of to_json (a batch of an eval's results.json)."""
+        names = [f.name for f in fields(cls)]
+        return cls(**{**{name: data[name] for name in names}, "ci95": tuple(data["ci95"])})
+
+
+def pooled(summaries: Sequence[Summary]) -> Summary:
+    """One summary of several batches' trials (one trial on each of 40 scenes, say): counts and
+    times over all of them, shares weighted by trials; ages and frame rates are not kept."""
+    if not summaries:
+        raise ValueError("no summaries to pool")
+    trials = sum(s.trials for s in summaries)
+    successes = sum(s.successes for s in summaries)
+    causes: Counter[str] = Counter()
+    for s in summaries:
+        causes.update(s.outcomes)
+    timed = sum(s.mean_time_s * s.successes for s in summaries if s.mean_time_s is not None)
+    return Summary(
+        trials=trials,
+        successes=successes,
+        success_rate=successes / trials,
+        ci95=wilson_interval(successes, trials),
+        outcomes=dict(sorted(causes.items())),
+        mean_time_s=timed / successes if successes else None,
+        advised_share=sum(s.advised_share * s.trials for s in summaries) / trials,
+        age_s=None,
+    )
 
 
 def summarize(results: Sequence[TrialResult]) -> Summary:
