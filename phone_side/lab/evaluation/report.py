@@ -110,8 +110,8 @@ def plot_latency_sweep(
     path: Path, sweep: Sequence[tuple[str, float, Summary]], ylabel: str
 ) -> None:
     """Success (95 % CI) and the successes' mean time against latency, one line per series
-    (each point: series, latency, summary), with the paper's VLM
-    latencies shaded and the anchor's figure marked."""
+    (points: series, latency, summary), the paper's VLM latencies shaded and the anchor's
+    figure marked."""
     plt = _pyplot()
     figure, (success, timing) = plt.subplots(1, 2, figsize=(11, 4))
     for series in sorted({name for name, _, _ in sweep}):
