@@ -222,6 +222,7 @@ class ControlLoop:
         self._telemetry_ns = round(1e9 / settings.telemetry_hz)
         self._last_advised_ns: int | None = None  # when the last frame went to the advisor
         self._waiting_from_m: float | None = None  # the creep's start (odometer), while waiting
+        self._ahead_ns: int | None = None  # when the class head last saw a decision ahead
         self._next_telemetry_ns = 0
         self._seq = 0
         self._last_sent_index = -1
@@ -241,6 +242,7 @@ class ControlLoop:
         self.cache.clear()
         self.rate.reset()
         self._waiting_from_m = None
+        self._ahead_ns = None
         self._last_sent_index = -1
         self._last_reported_index = -1
 
@@ -300,8 +302,15 @@ class ControlLoop:
         t_policy_ns = time.perf_counter_ns()
         mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
         ahead = decision_ahead(action, self.settings.decision_threshold)
+        if ahead:
+            self._ahead_ns = inputs.now_ns
         # Waiting is for advice that can come: a car without an advisor drives on its own head.
-        waiting = ahead and mode is Mode.FALLBACK and self.link is not None and self._advise_ns > 0
+        waiting = (
+            (ahead or self._wait_outlasts(inputs.now_ns))
+            and mode is Mode.FALLBACK
+            and self.link is not None
+            and self._advise_ns > 0
+        )
         steering, throttle, command = action.steering, action.throttle, action.command
         if waiting:
             # The car keeps to its lane (V's MIDDLE row) rather than commit to the side its
@@ -329,6 +338,17 @@ class ControlLoop:
             mode, steering, throttle, command, decision_ahead=ahead, waiting=waiting
         )
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
+
+    def _wait_outlasts(self, now_ns: int) -> bool:
+        """With `--wait-ends advice`, a wait goes on while the class head sees no decision, for
+        up to one answer's time since it last saw one: in glare it may miss an obstacle for a
+        second or two, and full throttle then spends the room the wait kept."""
+        return (
+            self.settings.wait_ends == "advice"
+            and self._waiting_from_m is not None
+            and self._ahead_ns is not None
+            and now_ns - self._ahead_ns < self._answer_time_ns()
+        )
 
     def _waiting_throttle(self, odometer_m: float) -> float:
         """The most throttle while waiting for advice: slow enough that a frame taken now is
@@ -362,7 +382,8 @@ class ControlLoop:
         frame = inputs.frame
         if self.link is None:
             return None
-        if frame is not None and self._advise_due(inputs.now_ns, frame, decision.decision_ahead):
+        asking = decision.decision_ahead or decision.waiting
+        if frame is not None and self._advise_due(inputs.now_ns, frame, asking):
             self._offer_frame(inputs, frame)
         if inputs.now_ns < self._next_telemetry_ns:
             return None

@@ -14,6 +14,8 @@ MiddleAhead = Literal["keep-side", "follow"]
 NextDecision = Literal["wait", "use"]
 # Which answer's command the car drives on: the newest one's, or the one its answers agree on.
 FirstCommand = Literal["vote", "newest"]
+# What ends a wait for advice: usable advice only, or also the class head seeing no decision.
+WaitEnds = Literal["advice", "clear"]
 
 # Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
 # so a late tick harms nothing there and the stop is off.
@@ -49,6 +51,11 @@ class DriveSettings:
         1.0, "waiting for advice, the car drives no farther than this (nor than --advice-reach) "
         "in one answer's time: the nearer the decision when its answer comes, the less room to "
         "carry it out", unit="m", flag="--wait-reach",
+    )  # fmt: skip
+    wait_ends: WaitEnds = setting(
+        "clear", "what ends a wait for advice besides usable advice: clear, the class head "
+        "seeing no decision ahead; advice, its seeing none for one answer's time (a flicker of "
+        "the class head in glare does not send the car on at full throttle toward what it saw)",
     )  # fmt: skip
     decision_threshold: float = setting(
         0.5, "a decision is ahead when the policy's class head gives LEFT + RIGHT this much",
