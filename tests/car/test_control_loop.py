@@ -267,6 +267,31 @@ def test_an_advisor_that_never_answers_leaves_the_car_standing_short_of_the_deci
     )
 
 
+@pytest.mark.parametrize("wait_ends", ["clear", "advice"])
+def test_a_wait_outlasts_a_flicker_of_the_class_head_only_with_wait_ends_advice(
+    wait_ends: str,
+) -> None:
+    rig = Rig(DECISION, wait_throttle_scale=1.0, max_age_s=4.0, wait_ends=wait_ends)
+    assert rig.tick().decision.waiting
+    rig.policy.probs = NO_DECISION  # glare: the class head loses the obstacle for 2 s
+    flicker = [rig.tick().decision for _ in range(60)]
+    if wait_ends == "clear":
+        assert not flicker[0].waiting and flicker[0].throttle == pytest.approx(0.8)
+        return
+    assert all(d.waiting and d.throttle < 0.3 for d in flicker), "it creeps on"
+    sent = len(rig.link.frames)
+    rig.tick()
+    rig.link.answer(rig.link.frames[-1], Command.MIDDLE)
+    after = rig.tick().decision
+    assert after.mode is Mode.ADVISED and not after.waiting, "advice ends the wait"
+    assert sent >= 8, "frames go at the decision rate while it waits (1 a second if idle)"
+    rig = Rig(DECISION, max_age_s=4.0, wait_ends=wait_ends)  # nobody answers
+    rig.tick()
+    rig.policy.probs = NO_DECISION
+    decisions = [rig.tick().decision for _ in range(150)]  # 5 s: past one answer's time
+    assert decisions[-1].throttle == pytest.approx(0.8) and not decisions[-1].waiting
+
+
 def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
     rig = Rig(DECISION, max_age_s=30.0, full_throttle_speed_mps=1.0)  # dead reckoning
     rig.tick()
