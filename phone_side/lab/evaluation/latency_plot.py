@@ -67,7 +67,7 @@ def _batches(folder: Path, backend: str) -> list[tuple[str, float, Summary]]:
             split = scene.split("-", 1)[0]
             p90 = settings["latency_p90_s"]
             series = f"{split if split in SPLITS else scene} {backend}"
-            series += f" p90 {p90:g}s" if p90 is not None else ""
+            series += f", lognormal to p90 {p90:g} s" if p90 is not None else ""
             points.append((series, float(settings["latency_s"]), Summary.from_json(batch)))
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ValueError(f"{path}: not an eval's results ({err})") from None

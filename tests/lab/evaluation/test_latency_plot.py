@@ -41,7 +41,7 @@ def test_runs_of_one_split_at_one_latency_pool_into_one_point(tmp_path: Path) ->
     ]
     points = {(series, latency): s for series, latency, s in pooled_points(runs, "oracle")}
     assert sorted(points) == [
-        ("test oracle p90 8s", 4.0), ("val oracle", 0.0), ("val oracle", 8.0),
+        ("test oracle, lognormal to p90 8 s", 4.0), ("val oracle", 0.0), ("val oracle", 8.0),
     ]  # fmt: skip
     late = points[("val oracle", 8.0)]
     assert (late.successes, late.trials, late.mean_time_s) == (2, 3, 25.0)
