@@ -302,11 +302,12 @@ class ControlLoop:
         t_policy_ns = time.perf_counter_ns()
         mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
         ahead = decision_ahead(action, self.settings.decision_threshold)
-        if ahead:
+        fresh = self._ahead_ns is None  # the drive's first tick
+        if ahead or fresh:
             self._ahead_ns = inputs.now_ns
         # Waiting is for advice that can come: a car without an advisor drives on its own head.
         waiting = (
-            (ahead or self._wait_outlasts(inputs.now_ns))
+            (ahead or self._wait_outlasts(inputs.now_ns, fresh))
             and mode is Mode.FALLBACK
             and self.link is not None
             and self._advise_ns > 0
@@ -339,13 +340,14 @@ class ControlLoop:
         )
         return decision, TickTimes(t_pre_ns - t_start_ns, t_policy_ns - t_pre_ns, 0)
 
-    def _wait_outlasts(self, now_ns: int) -> bool:
-        """With `--wait-ends advice`, a wait goes on while the class head sees no decision, for
-        up to one answer's time since it last saw one: in glare it may miss an obstacle for a
-        second or two, and full throttle then spends the room the wait kept."""
+    def _wait_outlasts(self, now_ns: int, fresh: bool) -> bool:
+        """With `--wait-ends advice`, a drive begins as a wait (nothing is known before its
+        first answer), and a wait goes on while the class head sees no decision, for up to
+        one answer's time since it last saw one: in glare it may miss an obstacle for a second
+        or two, and full throttle then spends the room the wait kept."""
         return (
             self.settings.wait_ends == "advice"
-            and self._waiting_from_m is not None
+            and (fresh or self._waiting_from_m is not None)
             and self._ahead_ns is not None
             and now_ns - self._ahead_ns < self._answer_time_ns()
         )

@@ -54,8 +54,8 @@ class DriveSettings:
     )  # fmt: skip
     wait_ends: WaitEnds = setting(
         "clear", "what ends a wait for advice besides usable advice: clear, the class head "
-        "seeing no decision ahead; advice, its seeing none for one answer's time (a flicker of "
-        "the class head in glare does not send the car on at full throttle toward what it saw)",
+        "seeing no decision ahead; advice, its seeing none for one answer's time, and a drive "
+        "begins as a wait (in glare the class head may miss an obstacle for seconds)",
     )  # fmt: skip
     decision_threshold: float = setting(
         0.5, "a decision is ahead when the policy's class head gives LEFT + RIGHT this much",

@@ -268,7 +268,7 @@ def test_an_advisor_that_never_answers_leaves_the_car_standing_short_of_the_deci
 
 
 @pytest.mark.parametrize("wait_ends", ["clear", "advice"])
-def test_a_wait_outlasts_a_flicker_of_the_class_head_only_with_wait_ends_advice(
+def test_with_wait_ends_advice_a_drive_begins_waiting_and_a_wait_outlasts_a_flicker(
     wait_ends: str,
 ) -> None:
     rig = Rig(DECISION, wait_throttle_scale=1.0, max_age_s=4.0, wait_ends=wait_ends)
@@ -285,11 +285,12 @@ def test_a_wait_outlasts_a_flicker_of_the_class_head_only_with_wait_ends_advice(
     after = rig.tick().decision
     assert after.mode is Mode.ADVISED and not after.waiting, "advice ends the wait"
     assert sent >= 8, "frames go at the decision rate while it waits (1 a second if idle)"
-    rig = Rig(DECISION, max_age_s=4.0, wait_ends=wait_ends)  # nobody answers
-    rig.tick()
-    rig.policy.probs = NO_DECISION
+    rig = Rig(NO_DECISION, max_age_s=4.0, wait_ends=wait_ends)  # nothing seen, nobody answers
     decisions = [rig.tick().decision for _ in range(150)]  # 5 s: past one answer's time
+    assert all(d.waiting for d in decisions[:100]), "a drive begins as a wait"
     assert decisions[-1].throttle == pytest.approx(0.8) and not decisions[-1].waiting
+    rig.loop.reset()
+    assert rig.tick().decision.waiting, "and so does each simulated episode"
 
 
 def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
