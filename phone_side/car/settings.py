@@ -53,7 +53,7 @@ class DriveSettings:
         "carry it out", unit="m", flag="--wait-reach",
     )  # fmt: skip
     wait_ends: WaitEnds = setting(
-        "clear", "what ends a wait for advice besides usable advice: clear, the class head "
+        "advice", "what ends a wait for advice besides usable advice: clear, the class head "
         "seeing no decision ahead; advice, its seeing none for one answer's time, and a drive "
         "begins as a wait (in glare the class head may miss an obstacle for seconds)",
     )  # fmt: skip

@@ -50,7 +50,7 @@ class Rig:
 
 
 def test_fallback_without_advice_then_advised_then_fallback_when_stale() -> None:
-    rig = Rig(max_age_s=0.5, fallback_throttle_scale=0.5)
+    rig = Rig(max_age_s=0.5, fallback_throttle_scale=0.5, wait_ends="clear")  # no first wait
     report = rig.tick()
     assert report.decision.mode is Mode.FALLBACK
     assert report.decision.throttle == pytest.approx(0.4)  # 0.8 scaled by 0.5
@@ -223,7 +223,7 @@ def test_a_decision_ahead_without_usable_advice_slows_the_car() -> None:
     report = rig.tick()
     assert report.decision.throttle == pytest.approx(0.8), "advised: full speed"
     assert report.decision.command is Command.RIGHT and report.decision.steering == 0.5
-    rig = Rig(NO_DECISION, wait_throttle_scale=0.25)
+    rig = Rig(NO_DECISION, wait_throttle_scale=0.25, wait_ends="clear")  # no first wait
     report = rig.tick()
     assert not report.decision.decision_ahead
     assert report.decision.throttle == pytest.approx(0.8), "nothing to decide: full speed"
@@ -344,7 +344,8 @@ def test_answers_that_disagree_on_the_next_decision_make_the_car_wait() -> None:
 def test_the_advisor_is_asked_seldom_where_no_decision_is_ahead() -> None:
     sent = {}
     for name, probs in (("decision", DECISION), ("none", NO_DECISION)):
-        rig = Rig(probs, advise_hz=10.0, idle_advise_hz=1.0, inflight=50, max_age_s=2.0)
+        rig = Rig(probs, advise_hz=10.0, idle_advise_hz=1.0, inflight=50, max_age_s=2.0,
+                  wait_ends="clear")  # fmt: skip  # a drive's first wait asks at the decision rate
         for _ in range(60):  # two seconds
             rig.tick()
         sent[name] = len(rig.link.frames)
