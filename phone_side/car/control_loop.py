@@ -222,7 +222,7 @@ class ControlLoop:
         self._telemetry_ns = round(1e9 / settings.telemetry_hz)
         self._last_advised_ns: int | None = None  # when the last frame went to the advisor
         self._waiting_from_m: float | None = None  # the creep's start (odometer), while waiting
-        self._ahead_ns: int | None = None  # when the class head last saw a decision ahead
+        self._ahead_ns: int | None = None  # the class head last saw a decision (or the drive began)
         self._next_telemetry_ns = 0
         self._seq = 0
         self._last_sent_index = -1
