@@ -305,9 +305,11 @@ class ControlLoop:
         fresh = self._ahead_ns is None  # the drive's first tick
         if ahead or fresh:
             self._ahead_ns = inputs.now_ns
-        # Waiting is for advice that can come: a car without an advisor drives on its own head.
+        # Waiting is for advice that can come: a car without an advisor drives on its own head,
+        # and a policy without a class head (teleop, fakes) never sees a decision to wait for.
+        has_head = getattr(action, "probs", None) is not None
         waiting = (
-            (ahead or self._wait_outlasts(inputs.now_ns, fresh))
+            (ahead or (has_head and self._wait_outlasts(inputs.now_ns, fresh)))
             and mode is Mode.FALLBACK
             and self.link is not None
             and self._advise_ns > 0

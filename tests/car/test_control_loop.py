@@ -291,6 +291,8 @@ def test_with_wait_ends_advice_a_drive_begins_waiting_and_a_wait_outlasts_a_flic
     assert decisions[-1].throttle == pytest.approx(0.8) and not decisions[-1].waiting
     rig.loop.reset()
     assert rig.tick().decision.waiting, "and so does each simulated episode"
+    headless = Rig(max_age_s=4.0, wait_ends=wait_ends).tick().decision
+    assert not headless.waiting, "a policy without a class head never waits"
 
 
 def test_the_car_drives_past_advice_by_its_odometer_and_drops_it() -> None:
