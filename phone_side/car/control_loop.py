@@ -302,14 +302,14 @@ class ControlLoop:
         t_policy_ns = time.perf_counter_ns()
         mode = Mode.ADVISED if instruction is not None else Mode.FALLBACK
         ahead = decision_ahead(action, self.settings.decision_threshold)
-        fresh = self._ahead_ns is None  # the drive's first tick
+        # A drive's first tick counts as a decision seen, for a policy with a class head; one
+        # without (teleop, fakes) never sees a decision, so never waits.
+        fresh = self._ahead_ns is None and getattr(action, "probs", None) is not None
         if ahead or fresh:
             self._ahead_ns = inputs.now_ns
-        # Waiting is for advice that can come: a car without an advisor drives on its own head,
-        # and a policy without a class head (teleop, fakes) never sees a decision to wait for.
-        has_head = getattr(action, "probs", None) is not None
+        # Waiting is for advice that can come: a car without an advisor drives on its own head.
         waiting = (
-            (ahead or (has_head and self._wait_outlasts(inputs.now_ns, fresh)))
+            (ahead or self._wait_outlasts(inputs.now_ns, fresh))
             and mode is Mode.FALLBACK
             and self.link is not None
             and self._advise_ns > 0
