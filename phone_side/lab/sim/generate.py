@@ -30,6 +30,9 @@ _SPLIT_ROOT = {"train": 101, "val": 202, "test": 303}
 _HELD_OUT_HUES = ((0.14, 0.24), (0.44, 0.54), (0.74, 0.84))
 _TRAIN_KINDS = ("cone_large", "cone_small", "box", "bin", "cylinder", "ball", "toy_car")
 _TEST_KINDS = ("stool", "chair", "box_stack", "wall_segment", "cone_large", "bin")
+# Train-only furniture: a top on legs, where the floor shows through; the held-out splits' stools
+# and chairs are furniture of other shapes
+_FURNITURE = ("table",)
 _SCALE = (0.75, 1.35)  # sizes are the kind's default times this
 MIN_GAP_M = 0.62  # the car (0.2 m) with 0.21 m to spare on each side
 MARGIN_M = 0.25  # a course's wider side is wider by this much
@@ -51,6 +54,7 @@ class Family:
     off_centre_m: float = 0.15
     # things along the walls may stand beside a group too, clear of the expert's path round it
     things_by_groups: bool = False
+    furniture: float = 0.0  # train split: the chance that a thing is _FURNITURE
 
 
 FAMILIES: dict[str, Family] = {
@@ -64,6 +68,11 @@ FAMILIES: dict[str, Family] = {
                         both_sides_free=True, off_centre_m=0.5, things_by_groups=True),
     "cluttered-emptied": Family("the `cluttered` scene of the same seed without its group "
                                 "(MIDDLE routes in the same hall)", (0, 0), emptied="cluttered"),
+    "furnished": Family("`cluttered`, with half of the things tables in the train split "
+                        "(LEFT / RIGHT routes)", (1, 1), both_sides_free=True, off_centre_m=0.5,
+                        things_by_groups=True, furniture=0.5),
+    "furnished-emptied": Family("the `furnished` scene of the same seed without its group "
+                                "(MIDDLE routes in the same hall)", (0, 0), emptied="furnished"),
     "one": Family("a course with one blocking group", (1, 1)),
     "two": Family("a course with two blocking groups", (2, 2)),
     "three": Family("a course with three blocking groups", (3, 3)),
@@ -344,7 +353,12 @@ class _Drawer:
     # ---- looks ----------------------------------------------------------------------------
 
     def thing(self, max_radius_m: float = 1.0) -> dict[str, Any]:
-        kind = self.pick(_TEST_KINDS if self.held_out else _TRAIN_KINDS)
+        if self.held_out:
+            kind = self.pick(_TEST_KINDS)
+        elif self.family.furniture and self.rng.random() < self.family.furniture:
+            kind = self.pick(_FURNITURE)
+        else:
+            kind = self.pick(_TRAIN_KINDS)
         d = KINDS[kind]
         k = self.u(*_SCALE)
         thing: dict[str, Any] = {"type": kind, "color": self.obstacle_colour()}

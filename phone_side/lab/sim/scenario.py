@@ -62,6 +62,13 @@ KINDS: dict[str, dict[str, Any]] = {
         "height_m": 0.85,
         "color": (0.25, 0.3, 0.45),
     },
+    "table": {
+        "shape": "box",
+        "length_m": 0.6,
+        "width_m": 0.5,
+        "height_m": 0.55,
+        "color": (0.55, 0.4, 0.25),
+    },
     "box_stack": {
         "shape": "box",
         "length_m": 0.4,

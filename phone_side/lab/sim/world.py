@@ -231,6 +231,16 @@ class World:
         back = (p.GEOM_BOX, {"halfExtents": (0.02, W / 2, (H - seat_z) / 2)})
         self._part(thing, back, o.color, (L / 2 - 0.02, 0.0, (H + seat_z) / 2))
 
+    def _table_parts(self, thing: _Thing, o: Obstacle) -> None:
+        L, W, H = o.length_m, o.width_m, o.height_m
+        top = (p.GEOM_BOX, {"halfExtents": (L / 2, W / 2, 0.02)})
+        self._part(thing, top, o.color, (0.0, 0.0, H - 0.02))
+        leg = (p.GEOM_BOX, {"halfExtents": (0.02, 0.02, (H - 0.04) / 2)})
+        legs = tuple(c * 0.6 for c in o.color)
+        for dx in (-L / 2 + 0.04, L / 2 - 0.04):
+            for dy in (-W / 2 + 0.04, W / 2 - 0.04):
+                self._part(thing, leg, legs, (dx, dy, (H - 0.04) / 2))
+
     def _box_stack_parts(self, thing: _Thing, o: Obstacle) -> None:
         n = max(2, round(o.height_m / 0.3))
         h = o.height_m / n
@@ -421,6 +431,7 @@ _PART_BUILDERS = {
     "ball": World._ball_parts,
     "stool": World._stool_parts,
     "chair": World._chair_parts,
+    "table": World._table_parts,
     "box_stack": World._box_stack_parts,
     "wall_segment": World._block_parts,
 }

@@ -37,10 +37,15 @@ class Recipe:
     # the MIDDLE routes' scenes: `emptied`, each LEFT / RIGHT scene's twin without its group,
     # or `empty`, halls of their own
     middle: str = "emptied"
-    # DAgger rounds: the family and count of each round's fresh LEFT / RIGHT scenes (and as many
+    # DAgger rounds: each round's fresh LEFT / RIGHT scenes, (family, count) pairs (and as many
     # MIDDLE ones). The last round's `cluttered` scenes stand things beside the group and move it
-    # off the centre line: the swerves the `single` scenes never show (docs/policy.md).
-    dagger: tuple[tuple[str, int], ...] = (("single", 16), ("single", 16), ("cluttered", 24))
+    # off the centre line: the swerves the `single` scenes never show; its `furnished` ones put
+    # tables among them, where the floor shows under the top (docs/policy.md).
+    dagger: tuple[tuple[tuple[str, int], ...], ...] = (
+        (("single", 16),),
+        (("single", 16),),
+        (("cluttered", 24), ("furnished", 12)),
+    )
     epochs: int = 8
     dagger_epochs: int = 3
     hz: float = 15.0  # recording (and check) rate: neighbouring frames at 30 Hz are near copies
@@ -63,7 +68,8 @@ RECIPES = {
     "generalist": Recipe("generalist.pt: generated scenes, phone frames, three DAgger rounds"),
     "smoke": Recipe(
         "a minute-long run of every step (tests)",
-        scenes=1, dagger=(("single", 1),), epochs=1, dagger_epochs=1, camera="sim",
+        scenes=1, dagger=((("single", 1), ("furnished", 1)),), epochs=1, dagger_epochs=1,
+        camera="sim",
         check_scenes=(("one", 1),),
     ),
 }  # fmt: skip
@@ -162,9 +168,11 @@ def run_recipe(
         fit(model, "round 0", epochs=recipe.epochs, lr=recipe.lr)
     rounds = [model]
     first = recipe.scenes
-    for r, (family, count) in enumerate(recipe.dagger, start=1):
-        fresh = scenes(family, range(first, first + count), f"round {r}")
-        first += count
+    for r, families in enumerate(recipe.dagger, start=1):
+        fresh = []  # one collection a round: each family's routes follow the one's before
+        for family, count in families:
+            fresh += scenes(family, range(first, first + count), f"round {r} {family}")
+            first += count
         gather(fresh, f"dagger {r}", policy=str(model), prefix=f"dagger{r}_")
         nxt = work / f"round{r}.pt"
         if not trained(nxt):

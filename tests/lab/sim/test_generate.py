@@ -52,6 +52,17 @@ def test_test_split_holds_colours_and_kinds_train_never_has(split: str) -> None:
         assert not kinds & (set(gen._TEST_KINDS) - set(gen._TRAIN_KINDS))
 
 
+def test_furniture_is_drawn_in_the_train_split_only() -> None:
+    def kinds(split: str) -> set[str]:
+        docs = [gen.generate("furnished", split, seed, check=False) for seed in range(4)]
+        return {o["type"] for doc in docs for o in doc["obstacles"]}
+
+    assert set(gen._FURNITURE) <= kinds("train")
+    assert not set(gen._FURNITURE) & (kinds("val") | kinds("test"))
+    # the chance of furniture is drawn only where a family has one: `cluttered` is unchanged
+    assert "table" not in {o["type"] for o in gen.generate("cluttered", "train", 2)["obstacles"]}
+
+
 @pytest.mark.parametrize("family", sorted(gen.FAMILIES))
 def test_every_family_gives_a_valid_clear_decision(family: str) -> None:
     doc = gen.generate(family, "val", 0)  # checked: the oracle's expert reaches the goal

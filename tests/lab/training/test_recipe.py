@@ -19,7 +19,8 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     steps = [s["step"] for s in report["steps"]]
     assert steps == [
         "scenes round 0", "collect round 0", "train round 0",
-        "scenes round 1", "collect dagger 1", "train round 1", "check round0", "check round1",
+        "scenes round 1 single", "scenes round 1 furnished", "collect dagger 1", "train round 1",
+        "check round0", "check round1",
     ]  # fmt: skip
     routes = load_dataset(tmp_path / "work" / "routes").routes
     # the MIDDLE route drives the LEFT and RIGHT routes' hall without its group
@@ -29,8 +30,14 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     }  # fmt: skip
     assert all(r.layout is not None for r in routes)  # the simulator records what cells show
     drivers = {r.id: r.extra["driver"] for r in routes}
-    assert sorted(drivers.values()) == ["expert"] * 3 + ["policy"] * 3
+    assert sorted(drivers.values()) == ["expert"] * 3 + ["policy"] * 6
     assert all(i.startswith("dagger1_") for i, d in drivers.items() if d == "policy")
+    # a round of two families is one collection, each family's routes after the one's before
+    dagger = sorted((r.id, r.extra["scenario"]) for r in routes if r.extra["driver"] == "policy")
+    assert [scene.split("-", 1)[1] for _, scene in dagger] == [
+        "single-001", "single-001", "emptied-001", "furnished-002", "furnished-002",
+        "furnished-emptied-002",
+    ]  # fmt: skip
     policy = load_policy(tmp_path / "model.pt")
     assert policy.profile.name == "sim"
     check = json.loads((tmp_path / "work" / "recipe.json").read_text())["check"]
@@ -40,7 +47,8 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     # a second run finds every step done, the checks too, and only copies the model again
     again = run_recipe(recipe, tmp_path / "work", tmp_path / "model.pt", workers=1, threads=1)
     assert [s["step"] for s in again["steps"]] == [
-        "scenes round 0", "collect round 0", "scenes round 1", "collect dagger 1",
+        "scenes round 0", "collect round 0", "scenes round 1 single", "scenes round 1 furnished",
+        "collect dagger 1",
     ]  # fmt: skip
 
 
