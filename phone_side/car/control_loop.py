@@ -130,9 +130,15 @@ class TickReport:
     telemetry: Telemetry | None = None  # the telemetry message sent this tick
 
 
+def class_probs(action: Action) -> tuple[float, float, float] | None:
+    """p over (LEFT, MIDDLE, RIGHT) from the policy's class head; None without one (teleop,
+    fakes)."""
+    return getattr(action, "probs", None)
+
+
 def decision_ahead(action: Action, threshold: float) -> bool:
     """The class head gives LEFT + RIGHT at least `threshold` (a policy without one: never)."""
-    probs = getattr(action, "probs", None)
+    probs = class_probs(action)
     return probs is not None and probs[0] + probs[2] >= threshold
 
 
@@ -304,7 +310,7 @@ class ControlLoop:
         ahead = decision_ahead(action, self.settings.decision_threshold)
         # A drive's first tick counts as a decision seen, for a policy with a class head; one
         # without (teleop, fakes) never sees a decision, so never waits.
-        fresh = self._ahead_ns is None and getattr(action, "probs", None) is not None
+        fresh = self._ahead_ns is None and class_probs(action) is not None
         if ahead or fresh:
             self._ahead_ns = inputs.now_ns
         # Waiting is for advice that can come: a car without an advisor drives on its own head.

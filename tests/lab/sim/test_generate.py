@@ -59,8 +59,10 @@ def test_furniture_is_drawn_in_the_train_split_only() -> None:
 
     assert set(gen._FURNITURE) <= kinds("train")
     assert not set(gen._FURNITURE) & (kinds("val") | kinds("test"))
-    # the chance of furniture is drawn only where a family has one: `cluttered` is unchanged
-    assert "table" not in {o["type"] for o in gen.generate("cluttered", "train", 2)["obstacles"]}
+    # families without furniture never draw it, `cluttered` (which `furnished` builds on) included
+    for family in ("single", "cluttered", "one"):
+        docs = [gen.generate(family, "train", seed, check=False) for seed in range(4)]
+        assert not set(gen._FURNITURE) & {o["type"] for doc in docs for o in doc["obstacles"]}
 
 
 @pytest.mark.parametrize("family", sorted(gen.FAMILIES))
