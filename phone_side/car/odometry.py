@@ -32,9 +32,9 @@ class DeadReckoning:
     For a body without wheel encoders. Its error grows with what it does not see: acceleration
     (a real car reaches its speed some 0.2-0.5 s after the command), load, slope, battery
     voltage, wheel slip; a calibrated `speed_mps` is typically within 10-30 % over a run. The
-    car uses the distance to expire advice, so an odometer that reads long only expires advice
-    early (the car then waits for fresher advice), one that reads short keeps it too long:
-    calibrate `speed_mps` on the high side.
+    car uses the distance to expire advice, so an odometer that reads long expires advice early
+    (the car then waits for fresher advice, or takes up the answer's next decision a little
+    early), one that reads short keeps it too long: calibrate `speed_mps` on the high side.
     """
 
     def __init__(self, speed_mps: float) -> None:
