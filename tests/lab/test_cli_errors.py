@@ -30,6 +30,7 @@ from tests.conftest import free_tcp_port
         (["drive", "--scenario", "no-such-scene", "--advisor", "none"], "no-such-scene"),
         (["drive", "--advisor", "none", "--policy", "no-such.pt"], "no-such.pt"),
         (["drive", "--advisor", "none", "--rate", "0"], "--rate"),
+        (["eval", "--scenario", "zigzag", "--advisors", "oracle"], "--advisors"),
     ],
 )
 def test_one_line_and_exit_2(

@@ -70,6 +70,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="generalization suite: the split's K-th set of scenes (0, the fixed set; 1, 2, ...: "
         "as many other scenes of the same families, for when a split's set 0 is saturated)",
     )
+    parser.add_argument(
+        "--advisors",
+        type=_advisor_list,
+        metavar="LIST",
+        help="generalization suite: whose rows to drive, comma-separated: none (the policy "
+        "alone) and backends, e.g. oracle (default: none, --backend's advisor, oracle)",
+    )
     parser.add_argument("--trials", type=int, default=30, help="trials per setting (30)")
     parser.add_argument(
         "--advisor",
@@ -127,6 +134,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.trials < 1 or args.workers < 1:
         print("codriver-car eval: error: --trials and --workers must be >= 1")
+        return 2
+    if args.advisors is not None and args.suite != "generalization":
+        print("codriver-car eval: error: --advisors is for --suite generalization")
         return 2
     try:
         if args.rerun is not None:
@@ -279,6 +289,17 @@ def server_flags(args: argparse.Namespace) -> list[str]:
         if value is not None:
             given += [flag, str(value)]
     return given
+
+
+def _advisor_list(text: str) -> tuple[str | None, ...]:
+    """`none,oracle` -> (None, "oracle"): the generalization suite's advisors, None alone."""
+    names = [name.strip() for name in text.split(",")]
+    unknown = [name for name in names if name not in ("none", *BACKENDS)]
+    if unknown or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"want distinct names of none, {', '.join(BACKENDS)}; got {text!r}"
+        )
+    return tuple(None if name == "none" else name for name in names)
 
 
 def _set_number(text: str) -> int:

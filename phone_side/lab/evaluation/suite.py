@@ -202,12 +202,13 @@ def generalization_suite(args: argparse.Namespace) -> list[Batch]:
     policy alone, the advisor under test and the oracle. The scenes are written to OUT/scenes
     (the same files every time: the generator is seeded), so a failed trial can be replayed.
     `--scene-set K` takes each family's K-th run of seeds (set 0: seeds 0..count-1), so sets
-    never share a scene."""
+    never share a scene. `--advisors` drives only the rows it names (`oracle`, say)."""
     from phone_side.lab.sim.generate import write_scenes
 
     if args.out is None:
         raise ValueError("--suite generalization needs --out DIR (its scenes are written there)")
     under_test = args.backend if args.backend != "oracle" else "vision"
+    advisors = args.advisors or (None, under_test, "oracle")
     paths: list[Path] = []
     first = args.scene_set
     for family, count in GENERALIZATION_SCENES:
@@ -218,7 +219,7 @@ def generalization_suite(args: argparse.Namespace) -> list[Batch]:
         replace(_batch(f"{path.stem} {backend or 'none'}", _base(args, str(path)), backend, args),
                 seeds=seeds)
         for path in paths
-        for backend in (None, under_test, "oracle")
+        for backend in advisors
     ]  # fmt: skip
 
 

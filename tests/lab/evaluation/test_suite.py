@@ -92,6 +92,26 @@ def test_the_generalization_suite_runs_every_scene_once_per_advisor(
         suite.generalization_suite(_args("--suite", "generalization"))
 
 
+def test_the_generalization_suite_drives_only_the_advisors_asked_for(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from phone_side.lab.evaluation import suite
+
+    monkeypatch.setattr(suite, "GENERALIZATION_SCENES", (("one", 2),))
+    argv = ("--suite", "generalization", "--out", str(tmp_path))
+    oracle = suite.generalization_suite(_args(*argv, "--advisors", "oracle"))
+    assert [b.name for b in oracle] == ["test-one-000 oracle", "test-one-001 oracle"]
+    assert all(b.settings.advisor == "server" for b in oracle)
+    two = suite.generalization_suite(_args(*argv, "--advisors", "none,openai"))
+    assert [(b.backend, b.settings.advisor) for b in two][:2] == [
+        (None, "none"),
+        ("openai", "server"),
+    ]
+    for wrong in ("oracle,oracle", "vision,gpt"):
+        with pytest.raises(SystemExit):
+            _args(*argv, "--advisors", wrong)
+
+
 def test_another_scene_set_draws_other_scenes_of_the_same_families(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
