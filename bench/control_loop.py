@@ -1,6 +1,7 @@
 """Benchmark the car's control loop on each policy runtime: per-tick time split into preprocess /
 policy / rest, and the achieved loop rate, for a policy file (the shipped default unless
-`--policy`) on PyTorch and the same policy exported to ONNX Runtime, in one run.
+`--policy`) on PyTorch and the same policy exported to ONNX Runtime, each judging a frame once
+and with its mirror image (`--mirror average`), in one run.
 
 The loop runs paced in real time, exactly as `codriver-car drive` runs it, with a synthetic
 camera (fresh frames of the policy's camera-profile input size), an actuator that does
@@ -134,9 +135,10 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         onnx_path, parity = export_policy(args.policy, "onnx", Path(tmp) / "policy.onnx")
-        policies = {
-            "torch": load_policy(args.policy, threads=args.threads),
-            "onnx": load_policy(onnx_path, threads=args.threads),
+        policies = {  # each runtime judging a frame once, and with its mirror (--mirror)
+            f"{runtime}{suffix}": load_policy(path, threads=args.threads, mirror=mirror)
+            for runtime, path in (("torch", args.policy), ("onnx", onnx_path))
+            for suffix, mirror in (("", False), (" mirrored", True))
         }
     profile = policies["torch"].profile
     hw = profile.input_hw or (profile.out_height, profile.out_width)
@@ -158,10 +160,11 @@ def main() -> int:
         "frames_published": frames_published,
         "runtimes": {name: summarize(runs[name], args.rate) for name in policies},
     }
-    torch_figures, onnx_figures = result["runtimes"]["torch"], result["runtimes"]["onnx"]
+    figures = result["runtimes"]
     for part in ("policy", "tick"):
-        ratio = onnx_figures[f"{part}_p50_ms"] / torch_figures[f"{part}_p50_ms"]
-        result[f"onnx_over_torch_{part}_p50"] = round(ratio, 3)
+        p50 = {name: runtime[f"{part}_p50_ms"] for name, runtime in figures.items()}
+        result[f"onnx_over_torch_{part}_p50"] = round(p50["onnx"] / p50["torch"], 3)
+        result[f"mirrored_over_once_{part}_p50"] = round(p50["torch mirrored"] / p50["torch"], 3)
 
     print(f"policy: {args.policy} (and its ONNX export, parity {parity:.2g})")
     print(f"camera {hw[1]}x{hw[0]} -> profile {profile.name}; {args.threads} policy thread(s)")
@@ -174,7 +177,9 @@ def main() -> int:
     print_table(f"tick times, ms ({per_round * args.rounds} ticks per runtime)", header, rows)
     print(
         f"ONNX / torch, p50: policy {result['onnx_over_torch_policy_p50']:.2f}, "
-        f"tick {result['onnx_over_torch_tick_p50']:.2f}; {frames_published} frames published"
+        f"tick {result['onnx_over_torch_tick_p50']:.2f}; torch mirrored / once: policy "
+        f"{result['mirrored_over_once_policy_p50']:.2f}, tick "
+        f"{result['mirrored_over_once_tick_p50']:.2f}; {frames_published} frames published"
     )
     emit_json(args, result)
     return 0

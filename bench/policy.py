@@ -4,7 +4,9 @@
     python -m bench.policy --json          # ... and one JSON object as the last line
 
 Each of `--layout-sizes` gets a second row with heads that decide from the layout
-(model.py), beside its class-token row: the `x token` ratio is measured in the same run.
+(model.py), beside its class-token row: the `x token` ratio is measured in the same run. That
+row also times a batch of 2, a frame and its mirror image, as the car's `--mirror average` runs
+it (`x1` against batch 1 in the same run).
 
 Latency: batch 1, `--threads` torch threads (2 by default, as on the car), inference mode,
 p50/p99 over `--iters` calls after warm-up. Training: samples/s of forward + backward + AdamW
@@ -32,8 +34,8 @@ def percentile(values: list[float], q: float) -> float:
     return values[min(len(values) - 1, round(q * (len(values) - 1)))]
 
 
-def forward_latency_ms(net: PolicyNet, iters: int) -> tuple[float, float]:
-    x = torch.rand(1, 3, *net.cfg.image_hw)
+def forward_latency_ms(net: PolicyNet, iters: int, batch: int = 1) -> tuple[float, float]:
+    x = torch.rand(batch, 3, *net.cfg.image_hw)
     times_ms = []
     with torch.inference_mode():
         for _ in range(max(3, iters // 10)):
@@ -85,6 +87,7 @@ def main() -> None:
     variants += [(name, "layout") for name in args.layout_sizes]
     token_p50: dict[str, float] = {}
     for name, decide_from in variants:
+        mirror: float | None = None
         cfg = replace(SIZES[name], decide_from=decide_from)
         net = PolicyNet(cfg).eval()
         iters = args.iters if cfg.dim < 384 else max(10, args.iters // 5)  # big ones are slow
@@ -105,8 +108,10 @@ def main() -> None:
             row["train_samples_per_s"] = train_samples_per_s(net, args.batch, args.train_steps)
         if decide_from == "token":
             token_p50[name] = p50
-        elif name in token_p50:
-            row["forward_p50_x_token"] = p50 / token_p50[name]
+        else:
+            if name in token_p50:
+                row["forward_p50_x_token"] = p50 / token_p50[name]
+            mirror = row["mirror_p50_ms"] = forward_latency_ms(net, iters, batch=2)[0]
         rows.append(row)
         train = row["train_samples_per_s"]
         ratio = row.get("forward_p50_x_token")
@@ -115,6 +120,11 @@ def main() -> None:
             f"heads {cfg.heads:>2}  {row['params_m']:6.2f} M params  "
             f"forward p50 {p50:8.2f} ms  p99 {p99:8.2f} ms  "
             + (f"(x{ratio:.2f} token)  " if ratio is not None else "")
+            + (
+                f"mirrored p50 {mirror:.2f} ms (x{mirror / p50:.2f})  "
+                if mirror is not None
+                else ""
+            )
             + (f"train {train:6.1f} samples/s" if train is not None else ""),
             flush=True,
         )

@@ -230,9 +230,9 @@ def dialled(args: argparse.Namespace) -> str:
 
 
 def load_policy(settings: DriveSettings) -> Policy:
-    from phone_side.car.policy.load import load_policy as load
+    from phone_side.car.policy.load import load_car_policy
 
-    return load(settings.policy, threads=settings.threads)
+    return load_car_policy(settings)
 
 
 def run(args: argparse.Namespace) -> int:

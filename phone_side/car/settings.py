@@ -16,6 +16,8 @@ NextDecision = Literal["wait", "use"]
 FirstCommand = Literal["vote", "newest"]
 # What ends a wait for advice: usable advice only, or also the class head seeing no decision.
 WaitEnds = Literal["advice", "clear"]
+# Whether the policy judges each frame also as its mirror image (docs/car.md).
+Mirror = Literal["average", "off"]
 
 # Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
 # so a late tick harms nothing there and the stop is off.
@@ -33,6 +35,11 @@ class DriveSettings:
     # The loop shares the cores with the camera, the frame encoder and the simulator; on a
     # loaded 2-core box 2 threads were 10x slower at p50 than 1.
     threads: int = setting(1, "CPU threads for the policy")
+    mirror: Mirror = setting(
+        "off", "average: the policy judges each frame as it is and as its mirror image and "
+        "averages the two (LEFT and RIGHT swapped, steering negated), so it steers alike either "
+        "way round; off: one pass, half the inference",
+    )  # fmt: skip
     rate_hz: float = setting(30.0, "control rate", unit="Hz", flag="--rate")
     telemetry_hz: float = setting(5.0, "telemetry rate", unit="Hz")
     advise_hz: float = setting(

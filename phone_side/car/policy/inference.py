@@ -12,7 +12,7 @@ import torch
 from phone_side.car.camera_profiles import CameraProfile, get_profile
 from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint
 from phone_side.car.policy.model import PolicyNet, to_input
-from phone_side.car.policy.output import Chooser, ChooseRule, PolicyOutput
+from phone_side.car.policy.output import Chooser, ChooseRule, PolicyOutput, heads
 from shared import Command
 
 
@@ -32,20 +32,26 @@ class DrivingPolicy:
         choose: ChooseRule = "argmax",
         seed: int | None = None,
         checkpoint: Checkpoint | None = None,
+        mirror: bool = False,
     ) -> None:
         self.net = net.train(False)  # inference mode: dropout off
         self.profile = profile
         self.chooser = Chooser(choose, seed)
         self.checkpoint = checkpoint
+        self.mirror = mirror  # average each frame with its mirror image (output.heads)
 
     @classmethod
     def load(
-        cls, path: str | Path, choose: ChooseRule = "argmax", seed: int | None = None
+        cls,
+        path: str | Path,
+        choose: ChooseRule = "argmax",
+        seed: int | None = None,
+        mirror: bool = False,
     ) -> DrivingPolicy:
         ckpt = load_checkpoint(path)
         return cls(
             ckpt.build(), get_profile(ckpt.camera_profile), choose=choose, seed=seed,
-            checkpoint=ckpt,
+            checkpoint=ckpt, mirror=mirror,
         )  # fmt: skip
 
     def preprocess(self, image_rgb: np.ndarray) -> np.ndarray:
@@ -57,10 +63,12 @@ class DrivingPolicy:
         self, input_rgb: np.ndarray, instruction: Command | None = None
     ) -> PolicyOutput:
         """Like act(), for a frame already through `preprocess` (lets callers time the parts)."""
-        x = to_input(torch.from_numpy(input_rgb).unsqueeze(0))  # (1, 3, 160, 320)
-        V, logits = self.net(x)
-        probs = torch.softmax(logits[0], dim=-1).numpy()  # (3,)
-        return self.chooser.output(V[0].numpy(), probs, instruction)  # V[0]: (3, 2)
+        V, probs = heads(self._forward, input_rgb, self.mirror)
+        return self.chooser.output(V, probs, instruction)
+
+    def _forward(self, batch_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        V, logits = self.net(to_input(torch.from_numpy(batch_rgb)))  # (B, 3, 160, 320) in
+        return V.numpy(), torch.softmax(logits, dim=-1).numpy()
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None = None) -> PolicyOutput:
         """Camera frame as the camera gives it (H, W, 3) uint8 RGB -> actions and the class."""

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from phone_side.car.policy.files import DEFAULT_MODEL_PATH, CheckpointError
 from phone_side.car.policy.output import ChooseRule
+from phone_side.car.settings import DriveSettings
 
 if TYPE_CHECKING:
     from phone_side.car.policy.inference import DrivingPolicy
@@ -21,10 +22,12 @@ def load_policy(
     threads: int = 1,
     choose: ChooseRule = "argmax",
     seed: int | None = None,
+    mirror: bool = False,
 ) -> DrivingPolicy | OnnxPolicy:
-    """The policy at `path` (None: the shipped default) on `threads` CPU threads. For a
-    checkpoint that is torch's process-wide count, set here on purpose: this is the call that
-    readies the process to drive."""
+    """The policy at `path` (None: the shipped default) on `threads` CPU threads, each frame
+    averaged with its mirror image if `mirror` (output.heads). For a checkpoint that is
+    torch's process-wide count, set here on purpose: this is the call that readies the process
+    to drive."""
     path = Path(path) if path is not None else DEFAULT_MODEL_PATH
     if path == DEFAULT_MODEL_PATH and not path.is_file():
         raise CheckpointError(
@@ -35,12 +38,19 @@ def load_policy(
         _require("onnxruntime", f"{path} is an ONNX export", "car-onnx")
         from phone_side.car.policy.onnx_inference import OnnxPolicy
 
-        return OnnxPolicy.load(path, threads=threads, choose=choose, seed=seed)
+        return OnnxPolicy.load(path, threads=threads, choose=choose, seed=seed, mirror=mirror)
     _require("torch", f"{path} is a PyTorch checkpoint", "car")
     from phone_side.car.policy.inference import DrivingPolicy, set_torch_threads
 
     set_torch_threads(threads)
-    return DrivingPolicy.load(path, choose=choose, seed=seed)
+    return DrivingPolicy.load(path, choose=choose, seed=seed, mirror=mirror)
+
+
+def load_car_policy(settings: DriveSettings) -> DrivingPolicy | OnnxPolicy:
+    """The policy a car drives with `settings`: its file, threads and --mirror."""
+    return load_policy(
+        settings.policy, threads=settings.threads, mirror=settings.mirror == "average"
+    )
 
 
 def _require(module: str, what: str, extra: str) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 
 from phone_side.car.camera_profiles import CameraProfile, get_profile
 from phone_side.car.policy.files import CheckpointError
-from phone_side.car.policy.output import Chooser, ChooseRule, PolicyOutput
+from phone_side.car.policy.output import Chooser, ChooseRule, PolicyOutput, heads
 from shared import Command
 
 PROFILE_KEY = "codriver.camera_profile"
@@ -32,10 +32,12 @@ class OnnxPolicy:
         *,
         choose: ChooseRule = "argmax",
         seed: int | None = None,
+        mirror: bool = False,
     ) -> None:
         self.session = session
         self.profile = profile
         self.chooser = Chooser(choose, seed)
+        self.mirror = mirror  # average each frame with its mirror image (output.heads)
 
     @classmethod
     def load(
@@ -45,6 +47,7 @@ class OnnxPolicy:
         threads: int = 1,
         choose: ChooseRule = "argmax",
         seed: int | None = None,
+        mirror: bool = False,
     ) -> OnnxPolicy:
         """Open an export; CheckpointError naming the file if it is missing, corrupt, or not
         a codriver policy."""
@@ -82,7 +85,7 @@ class OnnxPolicy:
                 f"{path} takes {shape} images, but profile {profile.name} gives "
                 f"{[profile.out_height, profile.out_width, 3]}"
             )
-        return cls(session, profile, choose=choose, seed=seed)
+        return cls(session, profile, choose=choose, seed=seed, mirror=mirror)
 
     def preprocess(self, image_rgb: np.ndarray) -> np.ndarray:
         """Camera frame (H, W, 3) uint8 RGB -> the network's (160, 320, 3) uint8 input."""
@@ -91,8 +94,12 @@ class OnnxPolicy:
     def act_preprocessed(
         self, input_rgb: np.ndarray, instruction: Command | None = None
     ) -> PolicyOutput:
-        V, p = self.session.run(["V", "p"], {"image": input_rgb[np.newaxis]})
-        return self.chooser.output(V[0], p[0], instruction)
+        V, p = heads(self._forward, input_rgb, self.mirror)
+        return self.chooser.output(V, p, instruction)
+
+    def _forward(self, batch_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        V, p = self.session.run(["V", "p"], {"image": np.ascontiguousarray(batch_rgb)})
+        return V, p
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None = None) -> PolicyOutput:
         return self.act_preprocessed(self.preprocess(image_rgb), instruction)

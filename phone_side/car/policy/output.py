@@ -3,10 +3,16 @@
 With an instruction the policy uses that command's row of V and ignores p (the paper's advised
 mode). Without one it picks the class from p: argmax by default (the safe choice), or by
 sampling from p as the paper does (seeded, so runs repeat).
+
+Mirrored (`--mirror average`), each frame is judged twice, as it is and as its mirror image,
+and the two answers are averaged with the mirror's LEFT and RIGHT swapped and its steering
+negated. The task is the same either way round, but a network trained on flipped frames is
+only nearly symmetric; the average is exactly so.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -53,3 +59,22 @@ class Chooser:
             probs=(float(probs[0]), float(probs[1]), float(probs[2])),
             values=tuple((float(s), float(t)) for s, t in values),
         )
+
+
+# The network on a batch of frames: (B, H, W, 3) uint8 -> V (B, 3, 2) and p (B, 3)
+Forward = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+_MIRRORED_ROWS = [2, 1, 0]  # a mirror image's LEFT is the frame's RIGHT
+_MIRRORED_ACTION = np.array([-1.0, 1.0], np.float32)  # its steering is negated
+
+
+def heads(forward: Forward, input_rgb: np.ndarray, mirror: bool) -> tuple[np.ndarray, np.ndarray]:
+    """V (3, 2) and p (3,) for one frame through the network's input size; mirrored, the
+    average of the frame's and its mirror image's, both in one batch."""
+    if not mirror:
+        V, p = forward(input_rgb[np.newaxis])
+        return V[0], p[0]
+    V, p = forward(np.stack([input_rgb, input_rgb[:, ::-1]]))
+    return (
+        (V[0] + V[1][_MIRRORED_ROWS] * _MIRRORED_ACTION) / 2,
+        (p[0] + p[1][_MIRRORED_ROWS]) / 2,
+    )

@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:  # an out-of-range flag
         print(f"codriver-car demo: error: {err}")
         return 2
-    from phone_side.car.policy.load import load_policy
+    from phone_side.car.policy.load import load_car_policy
     from phone_side.lab.evaluation.server_process import (
         ServerProcess,
         free_local_endpoint,
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:  # before the advisor starts: a typo is one line, and no process is left behind
         scenario = load_scenario(args.scenario)
-        policy = load_policy(settings.policy, threads=settings.threads)
+        policy = load_car_policy(settings)
     except CodriverError as err:
         print(f"codriver-car demo: error: {err}")
         return 2

@@ -33,7 +33,7 @@ class Driver:
         session: zenoh.Session | None = None,
         connect_timeout_s: float = 15.0,
     ) -> None:
-        from phone_side.car.policy.load import load_policy
+        from phone_side.car.policy.load import load_car_policy
         from phone_side.lab.sim.camera import rig_for_profile
         from phone_side.lab.sim.hallway_sim import HallwaySim
         from phone_side.lab.sim.scenario import load_scenario
@@ -48,7 +48,7 @@ class Driver:
         scenario = load_scenario(settings.scenario)
         self.scenario = scenario
         self.max_ticks = int((scenario.timeout_s + 1.0) * driving.rate_hz)
-        policy = load_policy(driving.policy, threads=driving.threads)
+        policy = load_car_policy(driving)
         rig = rig_for_profile(policy.profile.name)  # the camera the policy was trained for
         sim = HallwaySim(scenario, control_hz=driving.rate_hz, camera=rig)
         self.platform = SimPlatform(sim, self.clock)

@@ -48,6 +48,26 @@ def test_sampling_is_seeded(tiny_net: PolicyNet) -> None:
     assert len(set(run(7))) > 1  # the tiny net's p is not one-hot: sampling varies
 
 
+def test_mirrored_it_steers_alike_either_way_round(tiny_net: PolicyNet) -> None:
+    plain = DrivingPolicy(tiny_net, PROFILES["sim"])
+    mirrored = DrivingPolicy(tiny_net, PROFILES["sim"], mirror=True)
+    frame = _frame()
+    seen, mirror_seen = mirrored.act(frame), mirrored.act(np.ascontiguousarray(frame[:, ::-1]))
+    for row, mirror_row in ((0, 2), (1, 1), (2, 0)):  # LEFT seen is RIGHT in the mirror
+        steering, throttle = seen.values[row]
+        assert np.allclose(
+            (steering, throttle),
+            (-mirror_seen.values[mirror_row][0], mirror_seen.values[mirror_row][1]),
+            atol=1e-6,
+        )
+        assert np.isclose(seen.probs[row], mirror_seen.probs[mirror_row], atol=1e-6)
+    assert abs(sum(seen.probs) - 1) < 1e-5
+    unmirrored, its_mirror = plain.act(frame), plain.act(np.ascontiguousarray(frame[:, ::-1]))
+    assert not np.isclose(unmirrored.values[0][0], -its_mirror.values[2][0], atol=1e-3), (
+        "the tiny net alone is not symmetric, so the test above shows the average at work"
+    )
+
+
 def test_checkpoint_profile_is_applied(tmp_path: Path, tiny_net: PolicyNet) -> None:
     path = tmp_path / "m.pt"
     save_checkpoint(path, Checkpoint(TINY, "iphone", tiny_net.state_dict()))
@@ -66,6 +86,15 @@ def test_the_default_is_the_generalist_and_takes_phone_frames() -> None:
     assert policy.profile.name == "iphone"
     out = policy.act(np.full((480, 640, 3), 120, np.uint8), Command.LEFT)
     assert out.command is Command.LEFT and -1.0 <= out.steering <= 1.0
+
+
+def test_the_cars_settings_choose_the_mirror() -> None:
+    from phone_side.car.policy.load import load_car_policy
+    from phone_side.car.settings import DriveSettings
+
+    for mirror in ("average", "off"):
+        policy = load_car_policy(DriveSettings(mirror=mirror))
+        assert policy.mirror is (mirror == "average")
 
 
 def test_the_shipped_sim_policy_takes_the_simulators_renders() -> None:

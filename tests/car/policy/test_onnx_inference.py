@@ -54,15 +54,17 @@ def test_same_actions_as_pytorch(
     tmp_path: Path, profile: str, camera_hw: tuple[int, int], downsample: int
 ) -> None:
     checkpoint, exported = _export(tmp_path, profile, downsample)
-    torch_policy = DrivingPolicy.load(checkpoint)
     onnx_policy = load_policy(exported)
     assert isinstance(onnx_policy, OnnxPolicy) and onnx_policy.profile.name == profile
-    for frame in _frames(camera_hw):
-        for instruction in (None, *Command):
-            a, b = torch_policy.act(frame, instruction), onnx_policy.act(frame, instruction)
-            assert a.command is b.command
-            assert np.allclose(a.values, b.values, atol=1e-4)
-            assert np.allclose(a.probs, b.probs, atol=1e-4)
+    for mirror in (False, True):  # judged once, or averaged with the mirror image
+        torch_policy = DrivingPolicy.load(checkpoint, mirror=mirror)
+        onnx_policy = load_policy(exported, mirror=mirror)
+        for frame in _frames(camera_hw):
+            for instruction in (None, *Command):
+                a, b = torch_policy.act(frame, instruction), onnx_policy.act(frame, instruction)
+                assert a.command is b.command
+                assert np.allclose(a.values, b.values, atol=1e-4)
+                assert np.allclose(a.probs, b.probs, atol=1e-4)
     with pytest.raises(ValueError, match=profile):  # a frame the camera profile refuses
         onnx_policy.act(np.zeros((100, 100, 3), np.uint8))
 
