@@ -6,7 +6,7 @@
 Each of `--layout-sizes` gets a second row with heads that decide from the layout
 (model.py), beside its class-token row: the `x token` ratio is measured in the same run. That
 row also times a batch of 2, a frame and its mirror image, as the car's `--mirror average` runs
-it (`x1` against batch 1 in the same run).
+it (`xN`: against batch 1 in the same run).
 
 Latency: batch 1, `--threads` torch threads (2 by default, as on the car), inference mode,
 p50/p99 over `--iters` calls after warm-up. Training: samples/s of forward + backward + AdamW
