@@ -98,7 +98,7 @@ class OnnxPolicy:
         return self.chooser.output(V, p, instruction)
 
     def _forward(self, batch_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        V, p = self.session.run(["V", "p"], {"image": np.ascontiguousarray(batch_rgb)})
+        V, p = self.session.run(["V", "p"], {"image": batch_rgb})
         return V, p
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None = None) -> PolicyOutput:
