@@ -17,7 +17,7 @@ FirstCommand = Literal["vote", "newest"]
 # What ends a wait for advice: usable advice only, or also the class head seeing no decision.
 WaitEnds = Literal["advice", "clear"]
 # Whether the policy judges each frame also as its mirror image (docs/car.md).
-Mirror = Literal["average", "off"]
+Mirror = Literal["average", "decision", "off"]
 
 # Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
 # so a late tick harms nothing there and the stop is off.
@@ -38,7 +38,9 @@ class DriveSettings:
     mirror: Mirror = setting(
         "off", "average: the policy judges each frame as it is and as its mirror image and "
         "averages the two (LEFT and RIGHT swapped, steering negated), so it steers alike either "
-        "way round; off: one pass, half the inference",
+        "way round; decision: one pass of the ViT, and the decision made from its layout is "
+        "averaged so with the mirrored layout's (a policy deciding from the layout only); "
+        "off: one pass",
     )  # fmt: skip
     rate_hz: float = setting(30.0, "control rate", unit="Hz", flag="--rate")
     telemetry_hz: float = setting(5.0, "telemetry rate", unit="Hz")

@@ -13,6 +13,7 @@ from phone_side.car.camera_profiles import CameraProfile, get_profile
 from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint
 from phone_side.car.policy.model import PolicyNet, to_input
 from phone_side.car.policy.output import Chooser, ChooseRule, PolicyOutput, heads
+from phone_side.car.settings import Mirror
 from shared import Command
 
 
@@ -32,13 +33,14 @@ class DrivingPolicy:
         choose: ChooseRule = "argmax",
         seed: int | None = None,
         checkpoint: Checkpoint | None = None,
-        mirror: bool = False,
+        mirror: Mirror = "off",
     ) -> None:
+        net.set_mirror_decision(mirror == "decision")
         self.net = net.train(False)  # inference mode: dropout off
         self.profile = profile
         self.chooser = Chooser(choose, seed)
         self.checkpoint = checkpoint
-        self.mirror = mirror  # average each frame with its mirror image (output.heads)
+        self.mirror = mirror == "average"  # each frame with its mirror image (output.heads)
 
     @classmethod
     def load(
@@ -46,7 +48,7 @@ class DrivingPolicy:
         path: str | Path,
         choose: ChooseRule = "argmax",
         seed: int | None = None,
-        mirror: bool = False,
+        mirror: Mirror = "off",
     ) -> DrivingPolicy:
         ckpt = load_checkpoint(path)
         return cls(

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from phone_side.car.policy.files import DEFAULT_MODEL_PATH, CheckpointError
 from phone_side.car.policy.output import ChooseRule
-from phone_side.car.settings import DriveSettings
+from phone_side.car.settings import DriveSettings, Mirror
 
 if TYPE_CHECKING:
     from phone_side.car.policy.inference import DrivingPolicy
@@ -22,10 +22,10 @@ def load_policy(
     threads: int = 1,
     choose: ChooseRule = "argmax",
     seed: int | None = None,
-    mirror: bool = False,
+    mirror: Mirror = "off",
 ) -> DrivingPolicy | OnnxPolicy:
-    """The policy at `path` (None: the shipped default) on `threads` CPU threads, each frame
-    averaged with its mirror image if `mirror` (output.heads). For a checkpoint that is
+    """The policy at `path` (None: the shipped default) on `threads` CPU threads, mirrored as
+    `mirror` says (DriveSettings.mirror). For a checkpoint that is
     torch's process-wide count, set here on purpose: this is the call that readies the process
     to drive."""
     path = Path(path) if path is not None else DEFAULT_MODEL_PATH
@@ -48,9 +48,7 @@ def load_policy(
 
 def load_car_policy(settings: DriveSettings) -> DrivingPolicy | OnnxPolicy:
     """The policy a car drives with `settings`: its file, threads and --mirror."""
-    return load_policy(
-        settings.policy, threads=settings.threads, mirror=settings.mirror == "average"
-    )
+    return load_policy(settings.policy, threads=settings.threads, mirror=settings.mirror)
 
 
 def _require(module: str, what: str, extra: str) -> None:

@@ -11,6 +11,11 @@ obstacle), through a small MLP. The layout is learnt from the simulator's ground
 where things are and nothing of how they look: new colours, kinds and light change the
 layout head's inputs, never the decision's. Trained that way, the heads drive every course of
 the recipe's check from the simulator's true layout (docs/policy.md).
+
+`mirror_decision` (the car's `--mirror decision`) decides on the layout and on the layout
+flipped left for right, and averages the two with the flipped one's LEFT and RIGHT swapped and
+its steering negated. The decision is then exactly symmetric, for the cost of the small MLP
+twice: trained on flipped frames, the heads alone were only nearly so, and leaned left.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ import torch
 from torch import nn
 
 from phone_side.car.dataset import LAYOUT_CLASSES
+from phone_side.car.policy.files import CheckpointError
+from phone_side.car.policy.output import MIRRORED_ROWS
 from phone_side.car.policy.vit import ViT, ViTConfig
 
 NUM_CLASSES = 3  # LEFT, MIDDLE, RIGHT
@@ -49,6 +56,19 @@ class PolicyNet(nn.Module):
         for head in (self.action_head, self.class_head):
             nn.init.zeros_(head.weight)  # start at V = (0, 0.5), p uniform: a calm first drive
             nn.init.zeros_(head.bias)
+        self.mirror_decision = False  # set_mirror_decision: by the car, never by training
+        self.register_buffer(  # (1, 1, 2): negates a mirrored answer's steering
+            "_mirrored_action", torch.tensor([[[-1.0, 1.0]]]), persistent=False
+        )
+
+    def set_mirror_decision(self, on: bool) -> None:
+        """Decide on the layout and its mirror (`--mirror decision`); a layout policy only."""
+        if on and self.layout_head is None:
+            raise CheckpointError(
+                "--mirror decision needs a policy that decides from the layout; this one "
+                f"decides from the {self.cfg.decide_from} (use --mirror average or off)"
+            )
+        self.mirror_decision = on
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (B, 3, H, W) float in [0, 1] -> V (B, 3, 2) bounded, class logits (B, 3)."""
@@ -69,10 +89,27 @@ class PolicyNet(nn.Module):
                     f"a policy deciding from the layout takes {self.cfg.image_hw} (HxW) inputs"
                 )
             layout_logits = self.layout_head(tokens[:, 1:])
-            feat = self.trunk(torch.softmax(layout_logits, dim=-1).detach().flatten(1))
+            layout = torch.softmax(layout_logits, dim=-1).detach()
+            if self.mirror_decision:
+                V, logits = self._mirrored_decision(layout)
+                return V, logits, layout_logits
+            feat = self.trunk(layout.flatten(1))
+        V, logits = self._heads(feat)
+        return V, logits, layout_logits
+
+    def _heads(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raw = self.action_head(feat).view(-1, NUM_CLASSES, NUM_ACTIONS)  # (B, 3, 2)
         V = torch.stack([torch.tanh(raw[..., 0]), torch.sigmoid(raw[..., 1])], dim=-1)
-        return V, self.class_head(feat), layout_logits
+        return V, self.class_head(feat)
+
+    def _mirrored_decision(self, layout: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The decision on layout (B, N, C) averaged with that on its mirror, in one batch."""
+        B, N, C = layout.shape
+        gh, gw = self.cfg.grid_hw
+        flipped = layout.view(B, gh, gw, C)[:, :, torch.arange(gw - 1, -1, -1)].reshape(B, N, C)
+        V, logits = self._heads(self.trunk(torch.cat([layout, flipped]).flatten(1)))
+        V = (V[:B] + V[B:, MIRRORED_ROWS] * self._mirrored_action) / 2
+        return V, (logits[:B] + logits[B:, MIRRORED_ROWS]) / 2
 
 
 class ExportedPolicy(nn.Module):

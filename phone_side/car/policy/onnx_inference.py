@@ -2,7 +2,8 @@
 export MODEL --format onnx`) with the same camera profile and outputs as its checkpoint.
 
 The export takes (B, H, W, 3) uint8 frames already through the camera profile as `image` and
-gives `V` (B, 3, 2) and `p` (B, 3); its metadata names the profile (`codriver.camera_profile`).
+gives `V` (B, 3, 2) and `p` (B, 3); its metadata names the profile (`codriver.camera_profile`)
+and whether the decision in the graph is mirrored (`codriver.decision`; `--mirror decision`).
 """
 
 from __future__ import annotations
@@ -15,11 +16,13 @@ import numpy as np
 from phone_side.car.camera_profiles import CameraProfile, get_profile
 from phone_side.car.policy.files import CheckpointError
 from phone_side.car.policy.output import Chooser, ChooseRule, PolicyOutput, heads
+from phone_side.car.settings import Mirror
 from shared import Command
 
 PROFILE_KEY = "codriver.camera_profile"
 ROWS_KEY = "codriver.rows"
 ROWS = "LEFT,MIDDLE,RIGHT"
+DECISION_KEY = "codriver.decision"  # "mirrored" or "plain" (an export before it: plain)
 
 
 class OnnxPolicy:
@@ -47,10 +50,10 @@ class OnnxPolicy:
         threads: int = 1,
         choose: ChooseRule = "argmax",
         seed: int | None = None,
-        mirror: bool = False,
+        mirror: Mirror = "off",
     ) -> OnnxPolicy:
-        """Open an export; CheckpointError naming the file if it is missing, corrupt, or not
-        a codriver policy."""
+        """Open an export; CheckpointError naming the file if it is missing, corrupt, not a
+        codriver policy, or exported with another decision than `mirror` asks for."""
         import onnxruntime as ort
 
         path = Path(path)
@@ -85,7 +88,14 @@ class OnnxPolicy:
                 f"{path} takes {shape} images, but profile {profile.name} gives "
                 f"{[profile.out_height, profile.out_width, 3]}"
             )
-        return cls(session, profile, choose=choose, seed=seed, mirror=mirror)
+        decision = meta.get(DECISION_KEY, "plain")
+        if (decision == "mirrored") != (mirror == "decision"):
+            raise CheckpointError(
+                f"{path} was exported with a {decision} decision and the car asks for --mirror "
+                f"{mirror}; export it again with `codriver-car export MODEL --format onnx "
+                f"--mirror {'decision' if mirror == 'decision' else 'off'}`"
+            )
+        return cls(session, profile, choose=choose, seed=seed, mirror=mirror == "average")
 
     def preprocess(self, image_rgb: np.ndarray) -> np.ndarray:
         """Camera frame (H, W, 3) uint8 RGB -> the network's (160, 320, 3) uint8 input."""

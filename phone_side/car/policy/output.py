@@ -7,7 +7,8 @@ sampling from p as the paper does (seeded, so runs repeat).
 Mirrored (`--mirror average`), each frame is judged twice, as it is and as its mirror image,
 and the two answers are averaged with the mirror's LEFT and RIGHT swapped and its steering
 negated. The task is the same either way round, but a network trained on flipped frames is
-only nearly symmetric; the average is exactly so.
+only nearly symmetric; the average is exactly so. (`--mirror decision` mirrors inside the
+network instead, at a fraction of the cost: model.PolicyNet.)
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ class Chooser:
 
 # The network on a batch of frames: (B, H, W, 3) uint8 -> V (B, 3, 2) and p (B, 3)
 Forward = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
-_MIRRORED_ROWS = [2, 1, 0]  # a mirror image's LEFT is the frame's RIGHT
+MIRRORED_ROWS = [2, 1, 0]  # a mirror image's LEFT is the frame's RIGHT
 _MIRRORED_ACTION = np.array([-1.0, 1.0], np.float32)  # its steering is negated
 
 
@@ -75,6 +76,6 @@ def heads(forward: Forward, input_rgb: np.ndarray, mirror: bool) -> tuple[np.nda
         return V[0], p[0]
     V, p = forward(np.stack([input_rgb, input_rgb[:, ::-1]]))
     return (
-        (V[0] + V[1][_MIRRORED_ROWS] * _MIRRORED_ACTION) / 2,
-        (p[0] + p[1][_MIRRORED_ROWS]) / 2,
+        (V[0] + V[1][MIRRORED_ROWS] * _MIRRORED_ACTION) / 2,
+        (p[0] + p[1][MIRRORED_ROWS]) / 2,
     )

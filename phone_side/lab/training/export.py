@@ -2,6 +2,8 @@
 
 The exported graph is `ExportedPolicy`: input `image` (B, 160, 320, 3) uint8 RGB already through
 the checkpoint's camera profile; outputs `V` (B, 3, 2) and `p` (B, 3). Batch size is dynamic.
+With `mirror_decision` the graph decides on the layout and its mirror (the car's --mirror
+decision), and the ONNX file's metadata says so, for the car to check against its setting.
 """
 
 from __future__ import annotations
@@ -17,7 +19,13 @@ import torch
 from phone_side.car.camera_profiles import get_profile
 from phone_side.car.policy.checkpoint import load_checkpoint
 from phone_side.car.policy.model import ExportedPolicy
-from phone_side.car.policy.onnx_inference import PROFILE_KEY, ROWS, ROWS_KEY, OnnxPolicy
+from phone_side.car.policy.onnx_inference import (
+    DECISION_KEY,
+    PROFILE_KEY,
+    ROWS,
+    ROWS_KEY,
+    OnnxPolicy,
+)
 
 ExportFormat = Literal["torchscript", "onnx"]
 _SUFFIX = {"torchscript": ".ts", "onnx": ".onnx"}
@@ -28,18 +36,25 @@ def _probe_images(h: int, w: int, n: int = 4, seed: int = 0) -> torch.Tensor:
     return torch.from_numpy(np.random.default_rng(seed).integers(0, 256, (n, h, w, 3), np.uint8))
 
 
-def _run_exported(path: Path, fmt: ExportFormat, images: torch.Tensor) -> list[np.ndarray]:
+def _run_exported(
+    path: Path, fmt: ExportFormat, images: torch.Tensor, decision: str
+) -> list[np.ndarray]:
     if fmt == "torchscript":
         module = torch.jit.load(str(path))
         with torch.inference_mode():
             return [t.numpy() for t in module(images)]
     # Opened as the car opens it, so the check covers the metadata too.
-    session = OnnxPolicy.load(path).session
+    mirror = "decision" if decision == "mirrored" else "off"
+    session = OnnxPolicy.load(path, mirror=mirror).session
     return list(session.run(["V", "p"], {"image": images.numpy()}))
 
 
 def _write(
-    wrapper: ExportedPolicy, example: torch.Tensor, fmt: ExportFormat, path: Path, profile: str
+    wrapper: ExportedPolicy,
+    example: torch.Tensor,
+    fmt: ExportFormat,
+    path: Path,
+    meta: dict[str, str],
 ) -> None:
     if fmt == "torchscript":
         with torch.no_grad():
@@ -55,30 +70,37 @@ def _write(
         opset_version=17,
         dynamo=False,  # the torch.export-based exporter needs onnxscript, not a dependency here
     )
-    _name_profile(path, profile)
+    _write_metadata(path, meta)
 
 
-def _name_profile(path: Path, profile: str) -> None:
-    """Write the camera profile and the rows of V into the ONNX file's metadata, so the car's
-    OnnxPolicy needs nothing but the file."""
+def _write_metadata(path: Path, meta: dict[str, str]) -> None:
+    """Write the camera profile, the rows of V and the decision into the ONNX file's metadata,
+    so the car's OnnxPolicy needs nothing but the file."""
     import onnx
 
     model = onnx.load(str(path))
-    for key, value in ((PROFILE_KEY, profile), (ROWS_KEY, ROWS)):
+    for key, value in meta.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
     onnx.save(model, str(path))
 
 
 def export_policy(
-    model_path: str | Path, fmt: ExportFormat, out: str | Path | None = None
+    model_path: str | Path,
+    fmt: ExportFormat,
+    out: str | Path | None = None,
+    *,
+    mirror_decision: bool = False,
 ) -> tuple[Path, float]:
     """Write the exported model (default: MODEL with .ts/.onnx) and a .json sidecar (profile,
-    input layout); returns (path, max abs difference of V and p against PyTorch)."""
+    input layout, decision); returns (path, max abs difference of V and p against PyTorch)."""
     if fmt not in _SUFFIX:
         raise ValueError(f"format must be torchscript or onnx, got {fmt!r}")
     ckpt = load_checkpoint(model_path)
-    wrapper = ExportedPolicy(ckpt.build()).train(False)
+    net = ckpt.build()
+    net.set_mirror_decision(mirror_decision)
+    decision = "mirrored" if mirror_decision else "plain"
+    wrapper = ExportedPolicy(net).train(False)
     # Traced at the size the camera profile gives, which is what either runtime is fed.
     profile = get_profile(ckpt.camera_profile)
     h, w = profile.out_height, profile.out_width
@@ -92,8 +114,9 @@ def export_policy(
         # warn that they are deprecated upstream (see docs/policy.md).
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         warnings.simplefilter("ignore", DeprecationWarning)
-        _write(wrapper, images[:1], fmt, out_path, ckpt.camera_profile)
-    got = _run_exported(out_path, fmt, images)
+        meta = {PROFILE_KEY: ckpt.camera_profile, ROWS_KEY: ROWS, DECISION_KEY: decision}
+        _write(wrapper, images[:1], fmt, out_path, meta)
+    got = _run_exported(out_path, fmt, images, decision)
     max_abs_diff = max(float(np.abs(a - b).max()) for a, b in zip(expected, got, strict=True))
     sidecar = {
         "source_checkpoint": str(model_path),
@@ -102,6 +125,7 @@ def export_policy(
         "input": {"name": "image", "shape": ["batch", h, w, 3], "dtype": "uint8", "layout": "RGB"},
         "outputs": {"V": ["batch", 3, 2], "p": ["batch", 3]},
         "rows": ["LEFT", "MIDDLE", "RIGHT"],
+        "decision": decision,
         "parity_max_abs_diff": max_abs_diff,
     }
     out_path.with_name(out_path.name + ".json").write_text(json.dumps(sidecar, indent=2) + "\n")

@@ -19,6 +19,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("model", help="policy checkpoint (.pt)")
     p.add_argument("--format", required=True, choices=["torchscript", "onnx"])
     p.add_argument("--out", help="output file (default: MODEL with .ts or .onnx)")
+    p.add_argument(
+        "--mirror", choices=["off", "decision"], default="off",
+        help="decision: the graph decides on the layout and its mirror, for a car driving "
+        "with --mirror decision (default: %(default)s)",
+    )  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -27,7 +32,9 @@ def run(args: argparse.Namespace) -> int:
     from phone_side.lab.training.export import export_policy
 
     try:
-        path, diff = export_policy(args.model, args.format, args.out)
+        path, diff = export_policy(
+            args.model, args.format, args.out, mirror_decision=args.mirror == "decision"
+        )
     except CheckpointError as e:
         print(f"error: {e}")
         return 2

@@ -50,7 +50,7 @@ def test_sampling_is_seeded(tiny_net: PolicyNet) -> None:
 
 def test_mirrored_it_steers_alike_either_way_round(tiny_net: PolicyNet) -> None:
     plain = DrivingPolicy(tiny_net, PROFILES["sim"])
-    mirrored = DrivingPolicy(tiny_net, PROFILES["sim"], mirror=True)
+    mirrored = DrivingPolicy(tiny_net, PROFILES["sim"], mirror="average")
     frame = _frame()
     seen, mirror_seen = mirrored.act(frame), mirrored.act(np.ascontiguousarray(frame[:, ::-1]))
     for row, mirror_row in ((0, 2), (1, 1), (2, 0)):  # LEFT seen is RIGHT in the mirror
@@ -92,9 +92,18 @@ def test_the_cars_settings_choose_the_mirror() -> None:
     from phone_side.car.policy.load import load_car_policy
     from phone_side.car.settings import DriveSettings
 
-    for mirror in ("average", "off"):
+    for mirror in ("average", "decision", "off"):
         policy = load_car_policy(DriveSettings(mirror=mirror))
+        assert isinstance(policy, DrivingPolicy)
         assert policy.mirror is (mirror == "average")
+        assert policy.net.mirror_decision is (mirror == "decision")
+
+
+def test_the_decision_is_mirrored_only_for_a_policy_deciding_from_the_layout(
+    tiny_net: PolicyNet,
+) -> None:
+    with pytest.raises(CheckpointError, match="decides from the token"):
+        DrivingPolicy(tiny_net, PROFILES["sim"], mirror="decision")
 
 
 def test_the_shipped_sim_policy_takes_the_simulators_renders() -> None:

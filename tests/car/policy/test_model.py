@@ -91,3 +91,25 @@ def test_the_papers_heads_read_the_class_token(tiny_net: PolicyNet) -> None:
         assert layout_logits is None and tiny_net.layout_head is None
         assert torch.equal(V, tiny_net(x)[0]) and torch.equal(logits, tiny_net(x)[1])
         assert torch.equal(logits, tiny_net.class_head(tiny_net.backbone(x)))
+
+
+def test_the_mirrored_decision_is_exactly_symmetric_in_the_layout() -> None:
+    torch.manual_seed(0)
+    net = PolicyNet(replace(TINY, decide_from="layout"))
+    for head in (net.action_head, net.class_head):
+        torch.nn.init.normal_(head.weight)
+    tokens = torch.randn(2, 1 + 8, TINY.dim)  # the class token, then TINY's 2x4 patches
+    patches = tokens[:, 1:].reshape(2, 2, 4, TINY.dim).flip(2).reshape(2, 8, TINY.dim)
+    mirrored = torch.cat([tokens[:, :1], patches], dim=1)  # each patch's layout, left for right
+
+    def symmetric() -> bool:
+        with torch.no_grad():
+            (V, logits, _), (Vm, logits_m, _) = net.decide(tokens), net.decide(mirrored)
+        swapped = Vm[:, [2, 1, 0]] * torch.tensor([-1.0, 1.0])  # LEFT seen is RIGHT mirrored
+        return torch.allclose(V, swapped, atol=1e-6) and torch.allclose(
+            logits, logits_m[:, [2, 1, 0]], atol=1e-6
+        )
+
+    assert not symmetric(), "the heads alone are not symmetric, so the test can fail"
+    net.set_mirror_decision(True)
+    assert symmetric()

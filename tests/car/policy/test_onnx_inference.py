@@ -18,7 +18,7 @@ from phone_side.car.policy.load import load_policy
 from phone_side.car.policy.model import PolicyNet
 from phone_side.car.policy.onnx_inference import OnnxPolicy
 from phone_side.car.policy.vit import ViTConfig
-from phone_side.car.settings import DriveSettings
+from phone_side.car.settings import DriveSettings, Mirror
 from phone_side.lab.training.export import export_policy
 from shared import Command, ManualClock, Mode
 from tests.car.helpers import VEHICLE, FakeCamera, RecordingActuator
@@ -29,15 +29,17 @@ pytest.importorskip("onnxruntime")
 SMALL = ViTConfig(dim=32, depth=1, heads=2, patch=16, image_hw=(160, 320))
 
 
-def _export(tmp_path: Path, profile: str, downsample: int = 1) -> tuple[Path, Path]:
+def _export(
+    tmp_path: Path, profile: str, downsample: int = 1, decide_from: str = "token"
+) -> tuple[Path, Path]:
     torch.manual_seed(0)
-    config = replace(SMALL, downsample=downsample)
+    config = replace(SMALL, downsample=downsample, decide_from=decide_from)
     net = PolicyNet(config)
     for head in (net.action_head, net.class_head):
         torch.nn.init.normal_(head.weight, std=0.5)
     checkpoint = tmp_path / f"{profile}.pt"
     save_checkpoint(checkpoint, Checkpoint(config, profile, net.state_dict()))
-    exported, diff = export_policy(checkpoint, "onnx")
+    exported, diff = export_policy(checkpoint, "onnx", mirror_decision=decide_from == "layout")
     assert diff <= 1e-4
     return checkpoint, exported
 
@@ -56,17 +58,35 @@ def test_same_actions_as_pytorch(
     checkpoint, exported = _export(tmp_path, profile, downsample)
     onnx_policy = load_policy(exported)
     assert isinstance(onnx_policy, OnnxPolicy) and onnx_policy.profile.name == profile
-    for mirror in (False, True):  # judged once, or averaged with the mirror image
-        torch_policy = DrivingPolicy.load(checkpoint, mirror=mirror)
-        onnx_policy = load_policy(exported, mirror=mirror)
-        for frame in _frames(camera_hw):
-            for instruction in (None, *Command):
-                a, b = torch_policy.act(frame, instruction), onnx_policy.act(frame, instruction)
-                assert a.command is b.command
-                assert np.allclose(a.values, b.values, atol=1e-4)
-                assert np.allclose(a.probs, b.probs, atol=1e-4)
+    for mirror in ("off", "average"):  # judged once, or averaged with the mirror image
+        _assert_same_actions(checkpoint, exported, mirror, camera_hw)
     with pytest.raises(ValueError, match=profile):  # a frame the camera profile refuses
-        onnx_policy.act(np.zeros((100, 100, 3), np.uint8))
+        load_policy(exported).act(np.zeros((100, 100, 3), np.uint8))
+
+
+def _assert_same_actions(
+    checkpoint: Path, exported: Path, mirror: Mirror, camera_hw: tuple[int, int]
+) -> None:
+    torch_policy = DrivingPolicy.load(checkpoint, mirror=mirror)
+    onnx_policy = load_policy(exported, mirror=mirror)
+    for frame in _frames(camera_hw):
+        for instruction in (None, *Command):
+            a, b = torch_policy.act(frame, instruction), onnx_policy.act(frame, instruction)
+            assert a.command is b.command
+            assert np.allclose(a.values, b.values, atol=1e-4)
+            assert np.allclose(a.probs, b.probs, atol=1e-4)
+
+
+def test_the_mirrored_decision_is_in_the_graph_and_named(tmp_path: Path) -> None:
+    checkpoint, exported = _export(tmp_path, "sim", decide_from="layout")
+    _assert_same_actions(checkpoint, exported, "decision", (160, 320))
+    for mirror in ("off", "average"):  # the car asks for another decision than the file's
+        with pytest.raises(CheckpointError, match=r"mirrored decision.*--mirror off"):
+            load_policy(exported, mirror=mirror)
+    plain = tmp_path / "plain.onnx"
+    export_policy(checkpoint, "onnx", plain)
+    with pytest.raises(CheckpointError, match=r"plain decision.*--mirror decision"):
+        load_policy(plain, mirror="decision")
 
 
 def test_the_control_loop_drives_on_it(tmp_path: Path) -> None:
