@@ -1,7 +1,8 @@
 """Benchmark the car's control loop on each policy runtime: per-tick time split into preprocess /
 policy / rest, and the achieved loop rate, for a policy file (the shipped default unless
-`--policy`) on PyTorch and the same policy exported to ONNX Runtime, each judging a frame once
-and with its mirror image (`--mirror average`), in one run.
+`--policy`) on PyTorch and the same policy exported to ONNX Runtime, each judging a frame once,
+with the mirrored decision (`--mirror decision`, a policy deciding from the layout) and with
+its mirror image (`--mirror average`), in one run.
 
 The loop runs paced in real time, exactly as `codriver-car drive` runs it, with a synthetic
 camera (fresh frames of the policy's camera-profile input size), an actuator that does
@@ -31,9 +32,10 @@ from bench.report import add_json_flag, emit_json, print_table
 from phone_side.car.advisor_link import ZenohLink
 from phone_side.car.cameras import CameraFrame
 from phone_side.car.control_loop import ControlLoop, Policy, TickReport
+from phone_side.car.policy.checkpoint import load_checkpoint
 from phone_side.car.policy.files import DEFAULT_MODEL_PATH
 from phone_side.car.policy.load import load_policy
-from phone_side.car.settings import DriveSettings
+from phone_side.car.settings import DriveSettings, Mirror
 from phone_side.lab.training.export import export_policy
 from shared import Clock, Keys, Mode, MonotonicClock, SessionConfig, open_session, undeclare
 
@@ -133,12 +135,28 @@ def main() -> int:
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
 
+    mirrors: dict[str, Mirror] = {"": "off", " mirrored": "average"}
+    if load_checkpoint(args.policy).model_config.decide_from == "layout":
+        mirrors[" decision"] = "decision"
     with tempfile.TemporaryDirectory() as tmp:
-        onnx_path, parity = export_policy(args.policy, "onnx", Path(tmp) / "policy.onnx")
-        policies = {  # each runtime judging a frame once, and with its mirror (--mirror)
-            f"{runtime}{suffix}": load_policy(path, threads=args.threads, mirror=mirror)
-            for runtime, path in (("torch", args.policy), ("onnx", onnx_path))
-            for suffix, mirror in (("", False), (" mirrored", True))
+        exports = {  # an ONNX file bakes its decision in: one export for each
+            mirror: export_policy(
+                args.policy,
+                "onnx",
+                Path(tmp) / f"{mirror}.onnx",
+                mirror_decision=mirror == "decision",
+            )
+            for mirror in mirrors.values()
+        }
+        parity = max(diff for _, diff in exports.values())
+        policies = {  # each runtime judging a frame once, and mirrored (--mirror)
+            f"{runtime}{suffix}": load_policy(
+                args.policy if runtime == "torch" else exports[mirror][0],
+                threads=args.threads,
+                mirror=mirror,
+            )
+            for runtime in ("torch", "onnx")
+            for suffix, mirror in mirrors.items()
         }
     profile = policies["torch"].profile
     hw = profile.input_hw or (profile.out_height, profile.out_width)
@@ -164,7 +182,10 @@ def main() -> int:
     for part in ("policy", "tick"):
         p50 = {name: runtime[f"{part}_p50_ms"] for name, runtime in figures.items()}
         result[f"onnx_over_torch_{part}_p50"] = round(p50["onnx"] / p50["torch"], 3)
-        result[f"mirrored_over_once_{part}_p50"] = round(p50["torch mirrored"] / p50["torch"], 3)
+        for suffix in mirrors:
+            if suffix:  # e.g. torch_decision_over_once_tick_p50
+                key = f"torch_{suffix.strip()}_over_once_{part}_p50"
+                result[key] = round(p50[f"torch{suffix}"] / p50["torch"], 3)
 
     print(f"policy: {args.policy} (and its ONNX export, parity {parity:.2g})")
     print(f"camera {hw[1]}x{hw[0]} -> profile {profile.name}; {args.threads} policy thread(s)")
@@ -175,11 +196,17 @@ def main() -> int:
     ]  # fmt: skip
     header = ["runtime", *(f"{part} {q}" for part in PARTS for q in ("p50", "p99")), "Hz", "late"]
     print_table(f"tick times, ms ({per_round * args.rounds} ticks per runtime)", header, rows)
+    ratios = "".join(
+        f"; torch{suffix} / once: policy "
+        f"{result[f'torch_{suffix.strip()}_over_once_policy_p50']:.2f}, tick "
+        f"{result[f'torch_{suffix.strip()}_over_once_tick_p50']:.2f}"
+        for suffix in mirrors
+        if suffix
+    )
     print(
         f"ONNX / torch, p50: policy {result['onnx_over_torch_policy_p50']:.2f}, "
-        f"tick {result['onnx_over_torch_tick_p50']:.2f}; torch mirrored / once: policy "
-        f"{result['mirrored_over_once_policy_p50']:.2f}, tick "
-        f"{result['mirrored_over_once_tick_p50']:.2f}; {frames_published} frames published"
+        f"tick {result['onnx_over_torch_tick_p50']:.2f}{ratios}; "
+        f"{frames_published} frames published"
     )
     emit_json(args, result)
     return 0

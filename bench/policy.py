@@ -5,8 +5,9 @@
 
 Each of `--layout-sizes` gets a second row with heads that decide from the layout
 (model.py), beside its class-token row: the `x token` ratio is measured in the same run. That
-row also times a batch of 2, a frame and its mirror image, as the car's `--mirror average` runs
-it (`xN`: against batch 1 in the same run).
+row also times the decision made on the layout and its mirror, as the car's `--mirror decision`
+runs it, and a batch of 2, a frame and its mirror image, as `--mirror average` runs it (`xN`:
+against batch 1 in the same run).
 
 Latency: batch 1, `--threads` torch threads (2 by default, as on the car), inference mode,
 p50/p99 over `--iters` calls after warm-up. Training: samples/s of forward + backward + AdamW
@@ -87,7 +88,7 @@ def main() -> None:
     variants += [(name, "layout") for name in args.layout_sizes]
     token_p50: dict[str, float] = {}
     for name, decide_from in variants:
-        mirror: float | None = None
+        mirror = decision = None
         cfg = replace(SIZES[name], decide_from=decide_from)
         net = PolicyNet(cfg).eval()
         iters = args.iters if cfg.dim < 384 else max(10, args.iters // 5)  # big ones are slow
@@ -112,6 +113,8 @@ def main() -> None:
             if name in token_p50:
                 row["forward_p50_x_token"] = p50 / token_p50[name]
             mirror = row["mirror_p50_ms"] = forward_latency_ms(net, iters, batch=2)[0]
+            net.set_mirror_decision(True)
+            decision = row["decision_p50_ms"] = forward_latency_ms(net, iters)[0]
         rows.append(row)
         train = row["train_samples_per_s"]
         ratio = row.get("forward_p50_x_token")
@@ -121,8 +124,9 @@ def main() -> None:
             f"forward p50 {p50:8.2f} ms  p99 {p99:8.2f} ms  "
             + (f"(x{ratio:.2f} token)  " if ratio is not None else "")
             + (
+                f"decision mirrored p50 {decision:.2f} ms (x{decision / p50:.2f})  "
                 f"mirrored p50 {mirror:.2f} ms (x{mirror / p50:.2f})  "
-                if mirror is not None
+                if mirror is not None and decision is not None
                 else ""
             )
             + (f"train {train:6.1f} samples/s" if train is not None else ""),

@@ -57,9 +57,6 @@ class PolicyNet(nn.Module):
             nn.init.zeros_(head.weight)  # start at V = (0, 0.5), p uniform: a calm first drive
             nn.init.zeros_(head.bias)
         self.mirror_decision = False  # set_mirror_decision: by the car, never by training
-        self.register_buffer(  # (1, 1, 2): negates a mirrored answer's steering
-            "_mirrored_action", torch.tensor([[[-1.0, 1.0]]]), persistent=False
-        )
 
     def set_mirror_decision(self, on: bool) -> None:
         """Decide on the layout and its mirror (`--mirror decision`); a layout policy only."""
@@ -108,7 +105,8 @@ class PolicyNet(nn.Module):
         gh, gw = self.cfg.grid_hw
         flipped = layout.view(B, gh, gw, C)[:, :, torch.arange(gw - 1, -1, -1)].reshape(B, N, C)
         V, logits = self._heads(self.trunk(torch.cat([layout, flipped]).flatten(1)))
-        V = (V[:B] + V[B:, MIRRORED_ROWS] * self._mirrored_action) / 2
+        steering, throttle = V[B:, MIRRORED_ROWS].unbind(-1)  # the mirror's LEFT is RIGHT
+        V = (V[:B] + torch.stack([-steering, throttle], dim=-1)) / 2
         return V, (logits[:B] + logits[B:, MIRRORED_ROWS]) / 2
 
 

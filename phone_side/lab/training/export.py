@@ -26,6 +26,7 @@ from phone_side.car.policy.onnx_inference import (
     ROWS_KEY,
     OnnxPolicy,
 )
+from phone_side.car.settings import Mirror
 
 ExportFormat = Literal["torchscript", "onnx"]
 _SUFFIX = {"torchscript": ".ts", "onnx": ".onnx"}
@@ -44,7 +45,7 @@ def _run_exported(
         with torch.inference_mode():
             return [t.numpy() for t in module(images)]
     # Opened as the car opens it, so the check covers the metadata too.
-    mirror = "decision" if decision == "mirrored" else "off"
+    mirror: Mirror = "decision" if decision == "mirrored" else "off"
     session = OnnxPolicy.load(path, mirror=mirror).session
     return list(session.run(["V", "p"], {"image": images.numpy()}))
 
