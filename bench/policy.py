@@ -113,7 +113,7 @@ def main() -> None:
             if name in token_p50:
                 row["forward_p50_x_token"] = p50 / token_p50[name]
             mirror = row["mirror_p50_ms"] = forward_latency_ms(net, iters, batch=2)[0]
-            net.set_mirror_decision(True)
+            net.mirror_decision = True
             decision = row["decision_p50_ms"] = forward_latency_ms(net, iters)[0]
         rows.append(row)
         train = row["train_samples_per_s"]

@@ -39,7 +39,8 @@ class DriveSettings:
         "off", "average: the policy judges each frame as it is and as its mirror image and "
         "averages the two (LEFT and RIGHT swapped, steering negated), so it steers alike either "
         "way round; decision: one pass of the ViT, and the decision made from its layout is "
-        "averaged so with the mirrored layout's (a policy deciding from the layout only); "
+        "averaged so with the mirrored layout's (a policy deciding from the class token runs one "
+        "pass); "
         "off: one pass",
     )  # fmt: skip
     rate_hz: float = setting(30.0, "control rate", unit="Hz", flag="--rate")

@@ -35,8 +35,8 @@ class DrivingPolicy:
         checkpoint: Checkpoint | None = None,
         mirror: Mirror = "off",
     ) -> None:
-        net.set_mirror_decision(mirror == "decision")
         self.net = net.train(False)  # inference mode: dropout off
+        self.net.mirror_decision = mirror == "decision"  # a layout's decision (model.py)
         self.profile = profile
         self.chooser = Chooser(choose, seed)
         self.checkpoint = checkpoint

@@ -15,7 +15,8 @@ the recipe's check from the simulator's true layout (docs/policy.md).
 `mirror_decision` (the car's `--mirror decision`) decides on the layout and on the layout
 flipped left for right, and averages the two with the flipped one's LEFT and RIGHT swapped and
 its steering negated. The decision is then exactly symmetric, for the cost of the small MLP
-twice: trained on flipped frames, the heads alone were only nearly so, and leaned left.
+twice: trained on flipped frames, the heads alone were only nearly so, and leaned left. A
+policy deciding from the class token has no layout to mirror and decides as before.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import torch
 from torch import nn
 
 from phone_side.car.dataset import LAYOUT_CLASSES
-from phone_side.car.policy.files import CheckpointError
 from phone_side.car.policy.output import MIRRORED_ROWS
 from phone_side.car.policy.vit import ViT, ViTConfig
 
@@ -56,16 +56,7 @@ class PolicyNet(nn.Module):
         for head in (self.action_head, self.class_head):
             nn.init.zeros_(head.weight)  # start at V = (0, 0.5), p uniform: a calm first drive
             nn.init.zeros_(head.bias)
-        self.mirror_decision = False  # set_mirror_decision: by the car, never by training
-
-    def set_mirror_decision(self, on: bool) -> None:
-        """Decide on the layout and its mirror (`--mirror decision`); a layout policy only."""
-        if on and self.layout_head is None:
-            raise CheckpointError(
-                "--mirror decision needs a policy that decides from the layout; this one "
-                f"decides from the {self.cfg.decide_from} (use --mirror average or off)"
-            )
-        self.mirror_decision = on
+        self.mirror_decision = False  # set by the car (--mirror decision), never by training
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (B, 3, H, W) float in [0, 1] -> V (B, 3, 2) bounded, class logits (B, 3)."""

@@ -22,7 +22,8 @@ from shared import Command
 PROFILE_KEY = "codriver.camera_profile"
 ROWS_KEY = "codriver.rows"
 ROWS = "LEFT,MIDDLE,RIGHT"
-DECISION_KEY = "codriver.decision"  # "mirrored" or "plain" (an export before it: plain)
+# "mirrored" or "plain" from the layout (an export from before the key: plain), "class-token"
+DECISION_KEY = "codriver.decision"
 
 
 class OnnxPolicy:
@@ -89,7 +90,7 @@ class OnnxPolicy:
                 f"{[profile.out_height, profile.out_width, 3]}"
             )
         decision = meta.get(DECISION_KEY, "plain")
-        if (decision == "mirrored") != (mirror == "decision"):
+        if decision != "class-token" and (decision == "mirrored") != (mirror == "decision"):
             raise CheckpointError(
                 f"{path} was exported with a {decision} decision and the car asks for --mirror "
                 f"{mirror}; export it again with `codriver-car export MODEL --format onnx "

@@ -18,7 +18,7 @@ import torch
 
 from phone_side.car.camera_profiles import get_profile
 from phone_side.car.policy.checkpoint import load_checkpoint
-from phone_side.car.policy.model import ExportedPolicy
+from phone_side.car.policy.model import ExportedPolicy, PolicyNet
 from phone_side.car.policy.onnx_inference import (
     DECISION_KEY,
     PROFILE_KEY,
@@ -35,6 +35,14 @@ _SUFFIX = {"torchscript": ".ts", "onnx": ".onnx"}
 def _probe_images(h: int, w: int, n: int = 4, seed: int = 0) -> torch.Tensor:
     """(n, h, w, 3) uint8 random frames for tracing and the parity check."""
     return torch.from_numpy(np.random.default_rng(seed).integers(0, 256, (n, h, w, 3), np.uint8))
+
+
+def _decision(net: PolicyNet) -> str:
+    """What the graph's decision is, for the car to check against its --mirror: "mirrored" or
+    "plain" from the layout, or "class-token" (nothing to mirror, fit for any setting)."""
+    if net.layout_head is None:
+        return "class-token"
+    return "mirrored" if net.mirror_decision else "plain"
 
 
 def _run_exported(
@@ -99,8 +107,8 @@ def export_policy(
         raise ValueError(f"format must be torchscript or onnx, got {fmt!r}")
     ckpt = load_checkpoint(model_path)
     net = ckpt.build()
-    net.set_mirror_decision(mirror_decision)
-    decision = "mirrored" if mirror_decision else "plain"
+    net.mirror_decision = mirror_decision
+    decision = _decision(net)
     wrapper = ExportedPolicy(net).train(False)
     # Traced at the size the camera profile gives, which is what either runtime is fed.
     profile = get_profile(ckpt.camera_profile)

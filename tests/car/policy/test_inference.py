@@ -99,11 +99,13 @@ def test_the_cars_settings_choose_the_mirror() -> None:
         assert policy.net.mirror_decision is (mirror == "decision")
 
 
-def test_the_decision_is_mirrored_only_for_a_policy_deciding_from_the_layout(
+def test_a_policy_deciding_from_the_class_token_has_no_decision_to_mirror(
     tiny_net: PolicyNet,
 ) -> None:
-    with pytest.raises(CheckpointError, match="decides from the token"):
-        DrivingPolicy(tiny_net, PROFILES["sim"], mirror="decision")
+    plain, decision = (
+        DrivingPolicy(tiny_net, PROFILES["sim"], mirror=m) for m in ("off", "decision")
+    )
+    assert decision.act(_frame()).values == plain.act(_frame()).values
 
 
 def test_the_shipped_sim_policy_takes_the_simulators_renders() -> None:

@@ -111,5 +111,5 @@ def test_the_mirrored_decision_is_exactly_symmetric_in_the_layout() -> None:
         )
 
     assert not symmetric(), "the heads alone are not symmetric, so the test can fail"
-    net.set_mirror_decision(True)
+    net.mirror_decision = True
     assert symmetric()

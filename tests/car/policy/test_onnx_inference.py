@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 import pytest
@@ -87,6 +88,9 @@ def test_the_mirrored_decision_is_in_the_graph_and_named(tmp_path: Path) -> None
     export_policy(checkpoint, "onnx", plain)
     with pytest.raises(CheckpointError, match=r"plain decision.*--mirror decision"):
         load_policy(plain, mirror="decision")
+    _, class_token = _export(tmp_path, "iphone")  # no layout: fit for any setting
+    for any_mirror in get_args(Mirror):
+        load_policy(class_token, mirror=any_mirror)
 
 
 def test_the_control_loop_drives_on_it(tmp_path: Path) -> None:
