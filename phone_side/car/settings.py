@@ -36,7 +36,7 @@ class DriveSettings:
     # loaded 2-core box 2 threads were 10x slower at p50 than 1.
     threads: int = setting(1, "CPU threads for the policy")
     mirror: Mirror = setting(
-        "off", "average: the policy judges each frame as it is and as its mirror image and "
+        "decision", "average: the policy judges each frame as it is and as its mirror image and "
         "averages the two (LEFT and RIGHT swapped, steering negated), so it steers alike either "
         "way round; decision: one pass of the ViT, and the decision made from its layout is "
         "averaged so with the mirrored layout's (a policy deciding from the class token runs one "

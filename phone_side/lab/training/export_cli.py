@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from phone_side.car.settings import DriveSettings
+
 PARITY_TOLERANCE = 1e-4
 
 
@@ -20,9 +22,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--format", required=True, choices=["torchscript", "onnx"])
     p.add_argument("--out", help="output file (default: MODEL with .ts or .onnx)")
     p.add_argument(
-        "--mirror", choices=["off", "decision"], default="off",
+        "--mirror", choices=["off", "decision"], default=DriveSettings().mirror,
         help="decision: the graph decides on the layout and its mirror, for a car driving "
-        "with --mirror decision (default: %(default)s)",
+        "with --mirror decision, as the car does by default; off: for --mirror off or average "
+        "(default: %(default)s)",
     )  # fmt: skip
     p.set_defaults(func=run)
 

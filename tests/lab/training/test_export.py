@@ -34,18 +34,39 @@ def test_onnx_parity(model_path: Path) -> None:
     assert path.suffix == ".onnx" and path.is_file() and diff <= 1e-4
 
 
-@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
-def test_a_policy_deciding_from_the_layout_exports(tmp_path: Path, fmt: ExportFormat) -> None:
-    if fmt == "onnx":
-        pytest.importorskip("onnxruntime")
+def _layout_policy(tmp_path: Path) -> Path:
     torch.manual_seed(0)
     cfg = replace(TINY, image_hw=(160, 320), decide_from="layout")  # the sim profile's frames
     net = PolicyNet(cfg)
     for head in (net.action_head, net.class_head):
         torch.nn.init.normal_(head.weight, std=0.5)
     save_checkpoint(tmp_path / "l.pt", Checkpoint(cfg, "sim", net.state_dict()))
-    _, diff = export_policy(tmp_path / "l.pt", fmt)
+    return tmp_path / "l.pt"
+
+
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+@pytest.mark.parametrize("mirror_decision", [False, True])
+def test_a_policy_deciding_from_the_layout_exports(
+    tmp_path: Path, fmt: ExportFormat, mirror_decision: bool
+) -> None:
+    if fmt == "onnx":
+        pytest.importorskip("onnxruntime")
+    path, diff = export_policy(_layout_policy(tmp_path), fmt, mirror_decision=mirror_decision)
     assert diff <= 1e-4
+    sidecar = json.loads(path.with_name(path.name + ".json").read_text())
+    assert sidecar["decision"] == ("mirrored" if mirror_decision else "plain")
+
+
+def test_the_default_export_drives_with_the_cars_default_settings(tmp_path: Path) -> None:
+    pytest.importorskip("onnxruntime")
+    from phone_side.car.policy.load import load_car_policy
+    from phone_side.car.settings import DriveSettings
+
+    out = tmp_path / "default.onnx"
+    assert (
+        main(["export", str(_layout_policy(tmp_path)), "--format", "onnx", "--out", str(out)]) == 0
+    )
+    load_car_policy(DriveSettings(policy=str(out)))  # refuses a file of another decision
 
 
 def test_cli_prints_parity(model_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
