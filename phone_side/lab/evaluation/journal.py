@@ -12,17 +12,31 @@ from pathlib import Path
 from phone_side.car.policy.files import DEFAULT_MODEL_PATH
 from phone_side.lab.evaluation.stats import TrialResult
 from phone_side.lab.evaluation.suite import Batch
-from phone_side.lab.sim.scenario import scenario_path
+from phone_side.lab.sim.scenario import SCENARIO_DIR, scenario_path
+
+# A key leaves a setting out only at the value it had when keys first left it out. When a
+# default changes, its former value stays here, so trials run before never pass for the new one.
+KEY_LEAVES_OUT: dict[str, object] = {"mirror": "off"}
 
 
 def batch_key(batch: Batch) -> str:
     """Name, every setting not at its default, and what the scenario and policy files hold: a
-    changed setting or an edited file is a different batch, never mixed in."""
+    changed setting or an edited file is a different batch, never mixed in. A scenario file is
+    named by its absolute path, however it was spelled."""
     settings = batch.settings
+    named = settings.changed()
+    values = settings.to_json()
+    for name, former in KEY_LEAVES_OUT.items():
+        named.pop(name, None)
+        if values[name] != former:
+            named[name] = values[name]
+    scenario = scenario_path(settings.scenario)
+    if scenario != SCENARIO_DIR / f"{settings.scenario}.json":  # a file, not a built-in name
+        named["scenario"] = str(scenario.resolve())
     policy = settings.driving.policy
     policy_path = Path(policy) if policy is not None else DEFAULT_MODEL_PATH
-    files = {"scenario": _digest(scenario_path(settings.scenario)), "policy": _digest(policy_path)}
-    return batch.name + " " + json.dumps({**settings.changed(), "files": files}, sort_keys=True)
+    files = {"scenario": _digest(scenario), "policy": _digest(policy_path)}
+    return batch.name + " " + json.dumps({**named, "files": files}, sort_keys=True)
 
 
 def _digest(path: Path) -> str:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from phone_side.lab.evaluation.journal import Journal
+from phone_side.lab.evaluation.journal import Journal, batch_key
 from phone_side.lab.evaluation.settings import TrialSettings
 from phone_side.lab.evaluation.stats import TrialResult
 from phone_side.lab.evaluation.suite import Batch
@@ -59,3 +59,27 @@ def test_a_batch_is_keyed_by_its_flat_settings_off_their_defaults() -> None:
         "scenario": "zigzag", "advisor": "server", "latency_s": 2.0, "max_age_s": 3.0,
     }  # fmt: skip
     assert "driving" not in settings.to_json() and settings.to_json()["inflight"] == 20
+
+
+def test_a_scenario_file_is_one_batch_however_its_path_is_spelled(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "s.json").write_text((SCENARIO_DIR / "S010.json").read_text())
+    monkeypatch.chdir(tmp_path)
+    relative, absolute = (
+        replace(BATCH, settings=replace(BATCH.settings, scenario=spelled))
+        for spelled in ("scenes/s.json", str(tmp_path / "scenes" / "s.json"))
+    )
+    journal = Journal(tmp_path / "trials.jsonl")
+    journal.append(absolute, TrialResult(0, "success", "", 7.0, 210, 210))
+    assert set(journal.done(relative)) == {0}
+
+
+def test_a_changed_default_never_passes_for_the_trials_run_before_it(tmp_path: Path) -> None:
+    journal = Journal(tmp_path / "trials.jsonl")
+    before = replace(BATCH, settings=BATCH.settings.drive(mirror="off"))  # the former default
+    journal.append(before, TrialResult(0, "success", "", 7.0, 210, 210))
+    assert "mirror" not in batch_key(before)  # so journals written before the change resume
+    assert journal.done(BATCH) == {}  # the default now (--mirror decision) is another batch
+    assert '"mirror": "decision"' in batch_key(BATCH)
