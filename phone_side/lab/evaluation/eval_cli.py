@@ -121,7 +121,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         type=Path,
         metavar="DIR",
         help="suite: write results.json, results.md and a plot here (paper: latency.png, "
-        "tuning: settings.png)",
+        "tuning: settings.png), and each trial to trials.jsonl as it ends: the same command "
+        "again runs only the trials missing",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_rerun_arg(parser, per_trial=True)
