@@ -16,7 +16,7 @@ NextDecision = Literal["wait", "use"]
 FirstCommand = Literal["vote", "newest"]
 # What ends a wait for advice: usable advice only, or also the class head seeing no decision.
 WaitEnds = Literal["advice", "clear"]
-# Whether the policy judges each frame also as its mirror image (docs/car.md).
+# How the policy uses the mirror image of what it sees (docs/car.md, "The mirror image").
 Mirror = Literal["average", "decision", "off"]
 
 # Late ticks in a row that stop a real car. A simulator's world advances one tick per command,
@@ -36,12 +36,11 @@ class DriveSettings:
     # loaded 2-core box 2 threads were 10x slower at p50 than 1.
     threads: int = setting(1, "CPU threads for the policy")
     mirror: Mirror = setting(
-        "decision", "average: the policy judges each frame as it is and as its mirror image and "
-        "averages the two (LEFT and RIGHT swapped, steering negated), so it steers alike either "
-        "way round; decision: one pass of the ViT, and the decision made from its layout is "
-        "averaged so with the mirrored layout's (a policy deciding from the class token runs one "
-        "pass); "
-        "off: one pass",
+        "decision", "decision: the policy sees each frame once and averages the decision it "
+        "makes from the frame's layout with the one from the layout mirrored (LEFT and RIGHT "
+        "swapped, steering negated), so it decides alike either way round (a policy deciding "
+        "from the class token runs one pass); average: it judges each frame as it is and as its "
+        "mirror image and averages the two the same way, twice the inference; off: one pass",
     )  # fmt: skip
     rate_hz: float = setting(30.0, "control rate", unit="Hz", flag="--rate")
     telemetry_hz: float = setting(5.0, "telemetry rate", unit="Hz")

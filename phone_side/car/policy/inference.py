@@ -23,7 +23,8 @@ def set_torch_threads(threads: int) -> None:
 
 
 class DrivingPolicy:
-    """A trained PolicyNet with its camera profile, ready to act on raw camera frames."""
+    """A trained PolicyNet with its camera profile, ready to act on raw camera frames. The net
+    is the policy's own: building one sets the net's mode (eval, and the mirrored decision)."""
 
     def __init__(
         self,
