@@ -139,19 +139,17 @@ def main() -> int:
     if load_checkpoint(args.policy).model_config.decide_from == "layout":
         mirrors[" decision"] = "decision"
     with tempfile.TemporaryDirectory() as tmp:
+        decisions = [False, True] if " decision" in mirrors else [False]
         exports = {  # an ONNX file bakes its decision in: one export for each
-            mirror: export_policy(
-                args.policy,
-                "onnx",
-                Path(tmp) / f"{mirror}.onnx",
-                mirror_decision=mirror == "decision",
+            mirrored: export_policy(
+                args.policy, "onnx", Path(tmp) / f"{mirrored}.onnx", mirror_decision=mirrored
             )
-            for mirror in mirrors.values()
+            for mirrored in decisions
         }
         parity = max(diff for _, diff in exports.values())
         policies = {  # each runtime judging a frame once, and mirrored (--mirror)
             f"{runtime}{suffix}": load_policy(
-                args.policy if runtime == "torch" else exports[mirror][0],
+                args.policy if runtime == "torch" else exports[mirror == "decision"][0],
                 threads=args.threads,
                 mirror=mirror,
             )

@@ -112,6 +112,7 @@ def main() -> None:
         else:
             if name in token_p50:
                 row["forward_p50_x_token"] = p50 / token_p50[name]
+            net.eval()  # after training's timing, as the one-frame row was timed
             mirror = row["mirror_p50_ms"] = forward_latency_ms(net, iters, batch=2)[0]
             net.mirror_decision = True
             decision = row["decision_p50_ms"] = forward_latency_ms(net, iters)[0]

@@ -22,12 +22,12 @@ def load_policy(
     threads: int = 1,
     choose: ChooseRule = "argmax",
     seed: int | None = None,
-    mirror: Mirror = "off",
+    mirror: Mirror | None = None,
 ) -> DrivingPolicy | OnnxPolicy:
     """The policy at `path` (None: the shipped default) on `threads` CPU threads, mirrored as
-    `mirror` says (DriveSettings.mirror). For a checkpoint that is
-    torch's process-wide count, set here on purpose: this is the call that readies the process
-    to drive."""
+    `mirror` says (DriveSettings.mirror); None: the file as it is, a checkpoint in one pass and
+    an export as it was exported. For a checkpoint the threads are torch's process-wide count,
+    set here on purpose: this is the call that readies the process to drive."""
     path = Path(path) if path is not None else DEFAULT_MODEL_PATH
     if path == DEFAULT_MODEL_PATH and not path.is_file():
         raise CheckpointError(
@@ -43,7 +43,7 @@ def load_policy(
     from phone_side.car.policy.inference import DrivingPolicy, set_torch_threads
 
     set_torch_threads(threads)
-    return DrivingPolicy.load(path, choose=choose, seed=seed, mirror=mirror)
+    return DrivingPolicy.load(path, choose=choose, seed=seed, mirror=mirror or "off")
 
 
 def load_car_policy(settings: DriveSettings) -> DrivingPolicy | OnnxPolicy:

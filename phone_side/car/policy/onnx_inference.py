@@ -22,8 +22,9 @@ from shared import Command
 PROFILE_KEY = "codriver.camera_profile"
 ROWS_KEY = "codriver.rows"
 ROWS = "LEFT,MIDDLE,RIGHT"
-# "mirrored" or "plain" from the layout (an export from before the key: plain), "class-token"
+# What the graph decides from: "mirrored" or "plain" layout, or "class-token" (nothing to mirror)
 DECISION_KEY = "codriver.decision"
+DECISIONS = ("mirrored", "plain", "class-token")
 
 
 class OnnxPolicy:
@@ -51,10 +52,11 @@ class OnnxPolicy:
         threads: int = 1,
         choose: ChooseRule = "argmax",
         seed: int | None = None,
-        mirror: Mirror = "off",
+        mirror: Mirror | None = None,
     ) -> OnnxPolicy:
         """Open an export; CheckpointError naming the file if it is missing, corrupt, not a
-        codriver policy, or exported with another decision than `mirror` asks for."""
+        codriver policy, or exported with another decision than `mirror` asks for (None: run
+        the file as it was exported)."""
         import onnxruntime as ort
 
         path = Path(path)
@@ -89,13 +91,8 @@ class OnnxPolicy:
                 f"{path} takes {shape} images, but profile {profile.name} gives "
                 f"{[profile.out_height, profile.out_width, 3]}"
             )
-        decision = meta.get(DECISION_KEY, "plain")
-        if decision != "class-token" and (decision == "mirrored") != (mirror == "decision"):
-            raise CheckpointError(
-                f"{path} was exported with a {decision} decision and the car asks for --mirror "
-                f"{mirror}; export it again with `codriver-car export MODEL --format onnx "
-                f"--mirror {'decision' if mirror == 'decision' else 'off'}`"
-            )
+        if mirror is not None:
+            _check_decision(path, meta.get(DECISION_KEY), mirror)
         return cls(session, profile, choose=choose, seed=seed, mirror=mirror == "average")
 
     def preprocess(self, image_rgb: np.ndarray) -> np.ndarray:
@@ -114,3 +111,24 @@ class OnnxPolicy:
 
     def act(self, image_rgb: np.ndarray, instruction: Command | None = None) -> PolicyOutput:
         return self.act_preprocessed(self.preprocess(image_rgb), instruction)
+
+
+def _check_decision(path: Path, decision: str | None, mirror: Mirror) -> None:
+    """CheckpointError unless the graph's decision is the one --mirror `mirror` drives."""
+    export = "`codriver-car export MODEL --format onnx --mirror"
+    if decision is None:  # exported before the key: plain, from a layout or the class token
+        if mirror == "decision":
+            raise CheckpointError(
+                f"{path} was exported before exports named their decision; export it again "
+                f"({export} decision`), or drive it with --mirror off"
+            )
+        return
+    if decision not in DECISIONS:
+        raise CheckpointError(f"{path}: unknown decision {decision!r}, expected one of {DECISIONS}")
+    if decision != "class-token" and (decision == "mirrored") != (mirror == "decision"):
+        fits = "decision" if decision == "mirrored" else "off (or average)"
+        again = "decision" if mirror == "decision" else "off"
+        raise CheckpointError(
+            f"{path} holds a {decision} decision, and --mirror {mirror} was asked for; drive it "
+            f"with --mirror {fits}, or export it again ({export} {again}`)"
+        )

@@ -186,8 +186,8 @@ def _check_inputs(batches: list[Batch]) -> None:
 
     for scenario in sorted({batch.settings.scenario for batch in batches}):
         load_scenario(scenario)
-    for policy in {batch.settings.driving.policy for batch in batches}:
-        load_policy(policy)
+    for policy, mirror in {(b.settings.driving.policy, b.settings.driving.mirror) for b in batches}:
+        load_policy(policy, mirror=mirror)
 
 
 def _warn_if_stale_on_arrival(settings: TrialSettings) -> None:

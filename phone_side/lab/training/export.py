@@ -26,7 +26,7 @@ from phone_side.car.policy.onnx_inference import (
     ROWS_KEY,
     OnnxPolicy,
 )
-from phone_side.car.settings import Mirror
+from phone_side.car.settings import DriveSettings, Mirror
 
 ExportFormat = Literal["torchscript", "onnx"]
 _SUFFIX = {"torchscript": ".ts", "onnx": ".onnx"}
@@ -99,15 +99,18 @@ def export_policy(
     fmt: ExportFormat,
     out: str | Path | None = None,
     *,
-    mirror_decision: bool = False,
+    mirror_decision: bool | None = None,
 ) -> tuple[Path, float]:
     """Write the exported model (default: MODEL with .ts/.onnx) and a .json sidecar (profile,
-    input layout, decision); returns (path, max abs difference of V and p against PyTorch)."""
+    input layout, decision), the decision mirrored as the car drives by default unless
+    `mirror_decision` says; returns (path, max abs difference of V and p against PyTorch)."""
     if fmt not in _SUFFIX:
         raise ValueError(f"format must be torchscript or onnx, got {fmt!r}")
     ckpt = load_checkpoint(model_path)
     net = ckpt.build()
-    net.mirror_decision = mirror_decision
+    net.mirror_decision = (
+        DriveSettings().mirror == "decision" if mirror_decision is None else mirror_decision
+    )
     decision = _decision(net)
     wrapper = ExportedPolicy(net).train(False)
     # Traced at the size the camera profile gives, which is what either runtime is fed.

@@ -22,7 +22,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--format", required=True, choices=["torchscript", "onnx"])
     p.add_argument("--out", help="output file (default: MODEL with .ts or .onnx)")
     p.add_argument(
-        "--mirror", choices=["off", "decision"], default=DriveSettings().mirror,
+        "--mirror", choices=["off", "decision"],
+        default="decision" if DriveSettings().mirror == "decision" else "off",
         help="decision: the graph decides on the layout and its mirror, for a car driving "
         "with --mirror decision, as the car does by default; off: for --mirror off or average "
         "(default: %(default)s)",

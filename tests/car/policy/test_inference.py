@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -102,10 +103,9 @@ def test_the_cars_settings_choose_the_mirror() -> None:
 def test_a_policy_deciding_from_the_class_token_has_no_decision_to_mirror(
     tiny_net: PolicyNet,
 ) -> None:
-    plain, decision = (
-        DrivingPolicy(tiny_net, PROFILES["sim"], mirror=m) for m in ("off", "decision")
-    )
-    assert decision.act(_frame()).values == plain.act(_frame()).values
+    plain = DrivingPolicy(tiny_net, PROFILES["sim"]).act(_frame()).values
+    decision = DrivingPolicy(copy.deepcopy(tiny_net), PROFILES["sim"], mirror="decision")
+    assert decision.net.mirror_decision and decision.act(_frame()).values == plain
 
 
 def test_the_shipped_sim_policy_takes_the_simulators_renders() -> None:

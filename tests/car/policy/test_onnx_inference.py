@@ -17,7 +17,7 @@ from phone_side.car.policy.files import CheckpointError
 from phone_side.car.policy.inference import DrivingPolicy
 from phone_side.car.policy.load import load_policy
 from phone_side.car.policy.model import PolicyNet
-from phone_side.car.policy.onnx_inference import OnnxPolicy
+from phone_side.car.policy.onnx_inference import DECISION_KEY, OnnxPolicy
 from phone_side.car.policy.vit import ViTConfig
 from phone_side.car.settings import DriveSettings, Mirror
 from phone_side.lab.training.export import export_policy
@@ -81,16 +81,36 @@ def _assert_same_actions(
 def test_the_mirrored_decision_is_in_the_graph_and_named(tmp_path: Path) -> None:
     checkpoint, exported = _export(tmp_path, "sim", decide_from="layout")
     _assert_same_actions(checkpoint, exported, "decision", (160, 320))
-    for mirror in ("off", "average"):  # the car asks for another decision than the file's
-        with pytest.raises(CheckpointError, match=r"mirrored decision.*--mirror off"):
+    for mirror in ("off", "average"):  # another decision than the file's is asked for
+        with pytest.raises(CheckpointError, match=r"mirrored decision.*drive it with --mirror "
+                           r"decision, or export it again .*--mirror off`"):  # fmt: skip
             load_policy(exported, mirror=mirror)
     plain = tmp_path / "plain.onnx"
-    export_policy(checkpoint, "onnx", plain)
-    with pytest.raises(CheckpointError, match=r"plain decision.*--mirror decision"):
+    export_policy(checkpoint, "onnx", plain, mirror_decision=False)
+    with pytest.raises(CheckpointError, match=r"plain decision.*--mirror off \(or average\)"):
         load_policy(plain, mirror="decision")
+    for as_exported in (exported, plain):  # no setting: the file as it is
+        assert load_policy(as_exported).mirror is False
     _, class_token = _export(tmp_path, "iphone")  # no layout: fit for any setting
     for any_mirror in get_args(Mirror):
         load_policy(class_token, mirror=any_mirror)
+
+
+def test_an_export_from_before_the_decision_key_is_named_under_the_mirrored_decision(
+    tmp_path: Path,
+) -> None:
+    import onnx
+
+    _, exported = _export(tmp_path, "sim")
+    old = onnx.load(str(exported))
+    kept = [e for e in old.metadata_props if e.key != DECISION_KEY]
+    del old.metadata_props[:]
+    old.metadata_props.extend(kept)
+    before = tmp_path / "before.onnx"
+    onnx.save(old, str(before))
+    with pytest.raises(CheckpointError, match="before exports named their decision"):
+        load_policy(before, mirror="decision")
+    load_policy(before, mirror="off")  # plain, as every export was then
 
 
 def test_the_control_loop_drives_on_it(tmp_path: Path) -> None:
