@@ -139,12 +139,11 @@ def main() -> int:
     if load_checkpoint(args.policy).model_config.decide_from == "layout":
         mirrors[" decision"] = "decision"
     with tempfile.TemporaryDirectory() as tmp:
-        decisions = [False, True] if " decision" in mirrors else [False]
         exports = {  # an ONNX file bakes its decision in: one export for each
             mirrored: export_policy(
                 args.policy, "onnx", Path(tmp) / f"{mirrored}.onnx", mirror_decision=mirrored
             )
-            for mirrored in decisions
+            for mirrored in {mirror == "decision" for mirror in mirrors.values()}
         }
         parity = max(diff for _, diff in exports.values())
         policies = {  # each runtime judging a frame once, and mirrored (--mirror)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from phone_side.car.settings import DriveSettings
-
 PARITY_TOLERANCE = 1e-4
 
 
@@ -23,10 +21,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", help="output file (default: MODEL with .ts or .onnx)")
     p.add_argument(
         "--mirror", choices=["off", "decision"],
-        default="decision" if DriveSettings().mirror == "decision" else "off",
         help="decision: the graph decides on the layout and its mirror, for a car driving "
-        "with --mirror decision, as the car does by default; off: for --mirror off or average "
-        "(default: %(default)s)",
+        "with --mirror decision; off: for --mirror off or average (default: as the car drives "
+        "by default)",
     )  # fmt: skip
     p.set_defaults(func=run)
 
@@ -37,8 +34,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         path, diff = export_policy(
-            args.model, args.format, args.out, mirror_decision=args.mirror == "decision"
-        )
+            args.model, args.format, args.out,
+            mirror_decision=None if args.mirror is None else args.mirror == "decision",
+        )  # fmt: skip
     except CheckpointError as e:
         print(f"error: {e}")
         return 2
