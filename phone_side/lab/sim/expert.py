@@ -9,7 +9,7 @@ import math
 from collections.abc import Sequence
 
 from phone_side.lab.sim import oracle
-from phone_side.lab.sim.car import steering_for_curvature
+from phone_side.lab.sim.car import CAR, CarSpec, steering_for_curvature
 from phone_side.lab.sim.hallway_sim import HallwaySim, Outcome
 from phone_side.lab.sim.oracle import Group
 from phone_side.lab.sim.scenario import Hallway, Scenario
@@ -64,15 +64,10 @@ class Expert:
             label = self._route_label
         else:
             label = Command.MIDDLE if group is None else self._sides.get(group.index, group.side)
-        half_wb = self.sim.car.wheelbase_m / 2
-        rear_x, rear_y = x_m - half_wb * math.cos(yaw), y_m - half_wb * math.sin(yaw)
-        target_x = rear_x + LOOKAHEAD_M
-        dx, dy = target_x - rear_x, self.reference_y(target_x) - rear_y
-        alpha = math.atan2(dy, dx) - yaw
-        curvature = 2.0 * math.sin(alpha) / math.hypot(dx, dy)
-        steering = steering_for_curvature(curvature, self.sim.car)
-        throttle = self.cruise_throttle * (1.0 - 0.25 * abs(steering))
-        return steering, throttle, label
+        car = self.sim.car
+        target_x = x_m - car.wheelbase_m / 2 * math.cos(yaw) + LOOKAHEAD_M
+        steering = pursue(self.reference_y(target_x) - y_m, yaw, car)
+        return steering, expert_throttle(steering, self.cruise_throttle), label
 
     def reference_y(self, x_m: float) -> float:
         """The planned path: hallway centre plus the blended offsets of the committed groups."""
@@ -88,6 +83,29 @@ class Expert:
                 total_w += w
                 offset_m += w * (_target_y(group, side, hallway) - center_m)
         return center_m + offset_m / max(1.0, total_w)
+
+
+def pursue(dy_m: float, yaw: float, car: CarSpec = CAR) -> float:
+    """Pure-pursuit steering towards a path dy_m across from the car's centre (positive: left),
+    LOOKAHEAD_M ahead of its rear axle, for a heading of yaw (rad, positive: left)."""
+    dy = dy_m + car.wheelbase_m / 2 * math.sin(yaw)  # across from the rear axle
+    alpha = math.atan2(dy, LOOKAHEAD_M) - yaw
+    curvature = 2.0 * math.sin(alpha) / math.hypot(LOOKAHEAD_M, dy)
+    return steering_for_curvature(curvature, car)
+
+
+def expert_throttle(steering: float, cruise: float = 0.7) -> float:
+    """The expert's throttle: the cruise, less a quarter of it at full steering."""
+    return cruise * (1.0 - 0.25 * abs(steering))
+
+
+def keep_centre(offset_m: float, yaw: float, car: CarSpec = CAR) -> tuple[float, float]:
+    """(steering, throttle) the expert gives when told MIDDLE, from the car's offset from the
+    centre line and heading alone (`dataset.GEOMETRY_FIELDS`): back to the centre line, as if
+    the hall ran straight on. Training teaches V's MIDDLE row this on every frame
+    (`--centre-weight`), not only where a route's label is MIDDLE."""
+    steering = pursue(-offset_m, yaw, car)
+    return steering, expert_throttle(steering)
 
 
 def _window(x_m: float, g: Group) -> float:

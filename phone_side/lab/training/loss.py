@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from shared import Command
+
 
 def policy_loss(
     V: torch.Tensor,
@@ -27,6 +29,17 @@ def policy_loss(
     loss = (steer_sq + throttle_sq + k * nll).mean()
     parts = {"steer_mse": steer_sq.mean(), "throttle_mse": throttle_sq.mean(), "nll": nll.mean()}
     return loss, parts
+
+
+def centre_loss(V: torch.Tensor, label: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """V's MIDDLE row against the expert's MIDDLE action `target` (B, 2) on the frames whose
+    label is another (NaN rows where it is unknown), summed over them and divided by the
+    batch: each such frame weighs as a MIDDLE sample of the paper's loss would."""
+    known = torch.isfinite(target).all(dim=1) & (label != Command.MIDDLE.row)
+    if not bool(known.any()):
+        return V.sum() * 0.0
+    error = (V[known, Command.MIDDLE.row] - target[known]) ** 2
+    return error.sum() / V.shape[0]
 
 
 # Typical spread of each of dataset.GEOMETRY_FIELDS on the generated train routes (offset m,

@@ -35,8 +35,15 @@ from phone_side.car.dataset import (
 from phone_side.car.policy.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from phone_side.car.policy.model import PolicyNet, to_input
 from phone_side.car.policy.vit import DECIDE_FROM, INPUT_NORMS, SIZES
+from phone_side.lab.sim.expert import keep_centre
 from phone_side.lab.training.augment import AugmentConfig, augment_batch
-from phone_side.lab.training.loss import geometry_loss, layout_loss, layout_shares, policy_loss
+from phone_side.lab.training.loss import (
+    centre_loss,
+    geometry_loss,
+    layout_loss,
+    layout_shares,
+    policy_loss,
+)
 from phone_side.lab.training.pretrained import (
     PIXEL_STATS,
     detect_format,
@@ -72,6 +79,10 @@ class TrainConfig:
     # own head when it decides from the layout, else an auxiliary one; 0 turns it off
     # (docs/policy.md, the layout)
     layout_weight: float = 0.0
+    # weight of V's MIDDLE row against the expert's way back to the centre line on the frames
+    # of the other labels (routes that record geometry); 0: that row learns from MIDDLE routes
+    # alone (docs/policy.md, the centre everywhere)
+    centre_weight: float = 0.0
     val_frac: float = 0.15  # of each label's routes held out
     frame_stride: int = 1  # use every n-th frame of each route
     seed: int = 0
@@ -86,10 +97,10 @@ class TrainConfig:
             raise ValueError("epochs, batch_size and frame_stride must be >= 1")
         if not 0.0 <= self.val_frac < 1.0:
             raise ValueError(f"val_frac must be in [0, 1), got {self.val_frac}")
-        if min(self.k, self.geometry_weight, self.layout_weight) < 0:
+        weights = (self.k, self.geometry_weight, self.layout_weight, self.centre_weight)
+        if min(weights) < 0:
             raise ValueError(
-                f"k, geometry_weight and layout_weight must be >= 0: "
-                f"{self.k} {self.geometry_weight} {self.layout_weight}"
+                f"k, geometry_weight, layout_weight and centre_weight must be >= 0: {weights}"
             )
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {self.input_norm!r}")
@@ -254,20 +265,29 @@ class AuxHeads(torch.nn.Module):
 def evaluate(
     net: PolicyNet, s: Samples, k: float, batch_size: int, aux: AuxHeads | None = None
 ) -> dict[str, float]:
-    """Offline metrics: the loss, class accuracy, action MSE of each class's own row of V, and
-    with `aux` the share of each geometry field's variance its head explains (R^2) and the
-    share of patches whose main layout class its head names."""
+    """Offline metrics: the loss, class accuracy, action MSE of each class's own row of V, the
+    MIDDLE row's steering error against the expert's way back to the centre line on frames of
+    the other labels (where geometry is known), and with `aux` the share of each geometry
+    field's variance its head explains (R^2) and the share of patches whose main layout class
+    its head names."""
     net.train(False)
     sums: dict[str, float] = {"loss": 0.0, "correct": 0.0}
     predicted = []
     layout_hits = layout_patches = 0
     per_class = np.zeros((3, 3))  # rows: class; cols: count, steer sq err, throttle sq err
+    centre_sums = np.zeros(2)  # frames of other labels with geometry, MIDDLE row's sq err
     rng = np.random.default_rng(0)
     for start in range(0, len(s), batch_size):
         idx = np.arange(start, min(start + batch_size, len(s)))
-        x, label, steering, throttle, _, layout = make_batch(s, idx, None, rng)
+        x, label, steering, throttle, geometry, layout = make_batch(s, idx, None, rng)
         tokens = net.backbone.tokens(x)
         V, logits, own_layout = net.decide(tokens)
+        centre = centre_targets(geometry)[:, 0]
+        off_label = torch.isfinite(centre) & (label != Command.MIDDLE.row)
+        centre_sums += [
+            float(off_label.sum()),
+            float(((V[off_label, Command.MIDDLE.row, 0] - centre[off_label]) ** 2).sum()),
+        ]
         if aux is not None and aux.geometry is not None:
             predicted.append(aux.geometry(tokens[:, 0]).numpy())
         known = layout[:, 0, 0] >= 0
@@ -295,6 +315,8 @@ def evaluate(
         if count:
             metrics[f"steer_mse_{c.value}"] = float(steer / count)
             metrics[f"throttle_mse_{c.value}"] = float(thr / count)
+    if centre_sums[0]:
+        metrics["centre_steer_mse"] = float(centre_sums[1] / centre_sums[0])
     known = np.isfinite(s.geometry).all(axis=1)
     if predicted and known.sum() > 1:
         target, pred = s.geometry[known], np.concatenate(predicted)[known]
@@ -304,6 +326,16 @@ def evaluate(
     if layout_patches:
         metrics["layout_acc"] = layout_hits / layout_patches
     return metrics
+
+
+def centre_targets(geometry: torch.Tensor) -> torch.Tensor:
+    """(B, 2): the expert's MIDDLE action for each frame's offset and heading (geometry's first
+    two fields), NaN where the frame has no geometry."""
+    rows = [
+        keep_centre(float(offset), float(yaw)) if math.isfinite(offset + yaw) else (math.nan,) * 2
+        for offset, yaw in geometry[:, :2].tolist()
+    ]
+    return torch.tensor(rows, dtype=torch.float32).reshape(-1, 2)
 
 
 def build_net(cfg: TrainConfig) -> PolicyNet:
@@ -433,6 +465,9 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
             V, logits, own_layout = net.decide(tokens)
             loss, parts = policy_loss(V, logits, label, steering, throttle, cfg.k)
             loss = loss + aux.loss(tokens, geometry, layout, own_layout)
+            if cfg.centre_weight:
+                target = centre_targets(geometry)
+                loss = loss + cfg.centre_weight * centre_loss(V, label, target)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)

@@ -40,6 +40,13 @@ def register(subparsers: Any) -> None:
         "part of the frame shows: floor, wall, obstacle); 0: off",
     )
     p.add_argument(
+        "--centre-weight",
+        type=float,
+        default=0.0,
+        help="weight of V's MIDDLE row against the expert's way back to the centre line on "
+        "frames of the other labels (routes from the simulator); 0: MIDDLE routes alone",
+    )
+    p.add_argument(
         "--decide-from",
         choices=("token", "layout"),
         default="token",
@@ -91,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             k=args.k,
             geometry_weight=args.geometry_weight,
             layout_weight=args.layout_weight,
+            centre_weight=args.centre_weight,
             val_frac=args.val_frac,
             frame_stride=args.frame_stride,
             seed=args.seed,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from phone_side.lab.sim.collect import NoiseProcess, SteeringNoise
-from phone_side.lab.sim.expert import Expert
+from phone_side.lab.sim.expert import Expert, keep_centre
 from phone_side.lab.sim.hallway_sim import HallwaySim
 from phone_side.lab.sim.scenario import builtin_scenarios
 from shared import Command
@@ -61,3 +61,23 @@ def test_plan_per_group_must_match_the_groups() -> None:
         Expert(sim, plan=[Command.RIGHT, Command.LEFT])
         with pytest.raises(ValueError, match="one Command per blocking group"):
             Expert(sim, plan=[Command.RIGHT])
+
+
+def test_keep_centre_is_the_experts_middle_in_a_straight_hall() -> None:
+    """What training teaches V's MIDDLE row on every frame is what the expert does told MIDDLE,
+    read from the frame's geometry alone."""
+    with HallwaySim("empty", seed=0, width=32, height=16) as sim:
+        sim.reset(3)
+        expert = Expert(sim, plan=Command.MIDDLE)
+        for _ in range(40):
+            steering, throttle, _ = expert.act()
+            offset_m, yaw, _, _ = sim.geometry()
+            assert keep_centre(offset_m, yaw) == pytest.approx((steering, throttle), abs=1e-9)
+            sim.step(steering + 0.3, throttle)  # off the expert's line, to see it come back
+
+
+def test_keep_centre_steers_back_to_the_centre_line() -> None:
+    assert keep_centre(0.0, 0.0) == (0.0, 0.7)
+    right, left = keep_centre(-0.8, -0.35)[0], keep_centre(0.8, 0.35)[0]
+    assert right < -0.5 and left == pytest.approx(-right)  # right of the line: turn left
+    assert keep_centre(0.0, 0.3)[0] > 0  # on the line heading left: turn right

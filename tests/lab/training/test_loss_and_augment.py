@@ -13,7 +13,13 @@ from phone_side.lab.training.augment import (
     flip_sample,
     jitter_colours,
 )
-from phone_side.lab.training.loss import geometry_loss, layout_loss, layout_shares, policy_loss
+from phone_side.lab.training.loss import (
+    centre_loss,
+    geometry_loss,
+    layout_loss,
+    layout_shares,
+    policy_loss,
+)
 from shared import Command
 
 
@@ -64,6 +70,19 @@ def test_flip_keeps_labels_consistent(label: Command, steering: float, seed: int
     assert {label, label_f} in ({Command.LEFT, Command.RIGHT}, {Command.MIDDLE})
     back = flip_sample(flipped, label_f, steering_f)
     assert np.array_equal(back[0], image) and back[1] == label and back[2] == steering
+
+
+def test_centre_loss_trains_the_middle_row_on_the_other_labels_only() -> None:
+    V = torch.zeros(4, 3, 2, requires_grad=True)
+    label = torch.tensor([0, 1, 2, 2])  # LEFT, MIDDLE, RIGHT, RIGHT without geometry
+    target = torch.tensor([[0.5, 0.6], [0.3, 0.6], [-0.2, 0.7], [float("nan")] * 2])
+    loss = centre_loss(V, label, target)
+    assert math.isclose(loss.item(), (0.25 + 0.36 + 0.04 + 0.49) / 4, rel_tol=1e-6)
+    loss.backward()
+    assert V.grad is not None
+    assert V.grad[[0, 2], 1].abs().sum() > 0  # the MIDDLE row of the LEFT and RIGHT frames
+    assert V.grad[:, [0, 2]].abs().sum() == 0 and not V.grad[[1, 3]].any()
+    assert centre_loss(V, label[[1, 3]], target[[1, 3]]).item() == 0.0
 
 
 def test_geometry_loss_skips_unknown_rows() -> None:

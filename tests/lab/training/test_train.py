@@ -11,6 +11,7 @@ from phone_side.car.dataset import GEOMETRY_FIELDS, DatasetError, load_dataset, 
 from phone_side.car.policy.checkpoint import load_checkpoint
 from phone_side.car.policy.inference import DrivingPolicy
 from phone_side.cli import main
+from phone_side.lab.training.augment import AugmentConfig
 from phone_side.lab.training.train import TrainConfig, split_routes, state_path, train
 from shared import Command
 from tests.policy_fixtures import write_synthetic_dataset
@@ -78,6 +79,22 @@ def test_layout_head_trains_where_routes_record_a_layout(tmp_path: Path) -> None
     assert "layout_acc" not in train(_cfg(car, tmp_path / "c.pt", layout_weight=1.0))
     with pytest.raises(ValueError, match="layout_weight"):
         _cfg(sim, tmp_path / "x.pt", layout_weight=-1.0)
+
+
+def test_the_centre_weight_teaches_the_middle_row_on_the_other_labels(tmp_path: Path) -> None:
+    sim = write_synthetic_dataset(tmp_path / "sim", routes=6, frames=6, geometry=True)
+    for table in sim.glob("*/geometry.csv"):  # every car 0.4 m right of the centre line
+        header, *rows = table.read_text().splitlines()
+        table.write_text("\n".join([header, *(f"{r.split(',')[0]},-0.4,0,1,0" for r in rows)]))
+    no_flip = AugmentConfig(flip_prob=0.0)  # a flip would put half of them left of it
+    kw = {"epochs": 4, "val_frac": 0.0, "geometry_weight": 0.0, "lr": 3e-3, "augment": no_flip}
+    off = train(_cfg(sim, tmp_path / "off.pt", **kw))
+    on = train(_cfg(sim, tmp_path / "on.pt", centre_weight=5.0, **kw))
+    assert on["centre_steer_mse"] < 0.5 * off["centre_steer_mse"]
+    car = write_synthetic_dataset(tmp_path / "car", routes=6, frames=2)  # no geometry recorded
+    assert "centre_steer_mse" not in train(_cfg(car, tmp_path / "c.pt", centre_weight=1.0))
+    with pytest.raises(ValueError, match="centre_weight"):
+        _cfg(sim, tmp_path / "x.pt", centre_weight=-1.0)
 
 
 def test_a_policy_deciding_from_the_layout_keeps_its_layout_head(tmp_path: Path) -> None:
