@@ -31,11 +31,16 @@ def policy_loss(
     return loss, parts
 
 
+def centre_frames(label: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: the frames the expert's MIDDLE action `target` (B, 2; NaN rows where it is
+    unknown) teaches V's MIDDLE row on, those whose label is another."""
+    return torch.isfinite(target).all(dim=1) & (label != Command.MIDDLE.row)
+
+
 def centre_loss(V: torch.Tensor, label: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """V's MIDDLE row against the expert's MIDDLE action `target` (B, 2) on the frames whose
-    label is another (NaN rows where it is unknown), summed over them and divided by the
+    """V's MIDDLE row against `target` on `centre_frames`, summed over them and divided by the
     batch: each such frame weighs as a MIDDLE sample of the paper's loss would."""
-    known = torch.isfinite(target).all(dim=1) & (label != Command.MIDDLE.row)
+    known = centre_frames(label, target)
     if not bool(known.any()):
         return V.sum() * 0.0
     error = (V[known, Command.MIDDLE.row] - target[known]) ** 2

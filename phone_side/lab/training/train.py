@@ -38,6 +38,7 @@ from phone_side.car.policy.vit import DECIDE_FROM, INPUT_NORMS, SIZES
 from phone_side.lab.sim.expert import keep_centre
 from phone_side.lab.training.augment import AugmentConfig, augment_batch
 from phone_side.lab.training.loss import (
+    centre_frames,
     centre_loss,
     geometry_loss,
     layout_loss,
@@ -282,11 +283,11 @@ def evaluate(
         x, label, steering, throttle, geometry, layout = make_batch(s, idx, None, rng)
         tokens = net.backbone.tokens(x)
         V, logits, own_layout = net.decide(tokens)
-        centre = centre_targets(geometry)[:, 0]
-        off_label = torch.isfinite(centre) & (label != Command.MIDDLE.row)
+        centre = centre_targets(geometry)
+        off_label = centre_frames(label, centre)
         centre_sums += [
             float(off_label.sum()),
-            float(((V[off_label, Command.MIDDLE.row, 0] - centre[off_label]) ** 2).sum()),
+            float(((V[off_label, Command.MIDDLE.row, 0] - centre[off_label, 0]) ** 2).sum()),
         ]
         if aux is not None and aux.geometry is not None:
             predicted.append(aux.geometry(tokens[:, 0]).numpy())
