@@ -205,7 +205,11 @@ def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResul
 
     from phone_side.lab.evaluation.journal import Journal
     from phone_side.lab.evaluation.runner import run_batches
-    from phone_side.lab.evaluation.server_process import ServerProcess, free_local_endpoint
+    from phone_side.lab.evaluation.server_process import (
+        ServerProcess,
+        eval_advisor_args,
+        free_local_endpoint,
+    )
 
     backends = sorted({b.backend for b in batches if b.backend is not None})
     with contextlib.ExitStack() as stack:
@@ -213,21 +217,7 @@ def _run(batches: list[Batch], args: argparse.Namespace) -> list[list[TrialResul
         if not args.connect:
             for backend in backends:
                 endpoint = free_local_endpoint()
-                server_args = [
-                    "--backend",
-                    backend,
-                    "--listen",
-                    endpoint,
-                    "--http",
-                    "off",
-                    "--prefix",
-                    f"eval/{backend}",
-                    "--server-id",
-                    f"eval-{backend}",
-                    "--log-level",
-                    "WARNING",
-                    *server_flags(args),
-                ]
+                server_args = eval_advisor_args(backend, endpoint, server_flags(args))
                 stack.enter_context(ServerProcess(server_args))
                 endpoints.append(endpoint)
         session = (

@@ -39,6 +39,21 @@ def free_local_endpoint() -> str:
     return f"tcp/127.0.0.1:{free_local_port()}"
 
 
+def eval_prefix(backend: str) -> str:
+    """The key prefix of an advisor an evaluation starts for itself (one per backend)."""
+    return f"eval/{backend}"
+
+
+def eval_advisor_args(backend: str, endpoint: str, flags: Sequence[str] = ()) -> list[str]:
+    """codriver-server's arguments for such an advisor: `backend` listening on `endpoint`
+    under eval_prefix(backend), no HTTP, warnings only, then `flags` (its model's)."""
+    return [
+        "--backend", backend, "--listen", endpoint, "--http", "off",
+        "--prefix", eval_prefix(backend), "--server-id", f"eval-{backend}",
+        "--log-level", "WARNING", *flags,
+    ]  # fmt: skip
+
+
 def server_command() -> list[str]:
     """The `codriver-server` next to this interpreter (a venv), else on PATH."""
     beside = Path(sys.executable).with_name("codriver-server")

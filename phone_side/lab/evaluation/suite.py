@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from phone_side.car.settings import DriveSettings
+from phone_side.lab.evaluation.server_process import eval_prefix
 from phone_side.lab.evaluation.settings import TrialSettings
 from shared import given_settings
 
@@ -68,11 +69,11 @@ def _base(args: argparse.Namespace, scenario: str) -> TrialSettings:
 def _batch(
     name: str, settings: TrialSettings, backend: str | None, args: argparse.Namespace
 ) -> Batch:
-    advised = backend is not None
+    own = backend is not None and args.connect is None  # an advisor eval starts for itself
     settings = replace(
         settings,
-        advisor="server" if advised else "none",
-        key_prefix=f"eval/{backend}" if advised and args.connect is None else settings.key_prefix,
+        advisor="none" if backend is None else "server",
+        key_prefix=eval_prefix(backend) if own and backend else settings.key_prefix,
     )
     return Batch(name, settings, tuple(range(args.seed, args.seed + args.trials)), backend)
 
