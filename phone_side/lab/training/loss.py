@@ -20,8 +20,12 @@ def policy_loss(
 
     V (B, 3, 2), logits (B, 3), label (B,) int64 route class, steering/throttle (B,).
     Only the labelled row of V is trained: the other rows are the other route types' actions.
+    An empty batch (every frame a wait frame) gives 0.
     """
     B = V.shape[0]
+    if B == 0:
+        zero = V.sum() * 0.0
+        return zero, dict.fromkeys(("steer_mse", "throttle_mse", "nll"), zero)
     V_c = V[torch.arange(B), label]  # (B, 2): the row of the route's own class
     steer_sq = (V_c[:, 0] - steering) ** 2  # (B,)
     throttle_sq = (V_c[:, 1] - throttle) ** 2  # (B,)
@@ -33,7 +37,8 @@ def policy_loss(
 
 def centre_frames(label: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """(B,) bool: the frames the expert's MIDDLE action `target` (B, 2; NaN rows where it is
-    unknown) teaches V's MIDDLE row on, those whose label is another."""
+    not taught: no geometry, or not a wait frame) teaches V's MIDDLE row on, those whose label
+    is another."""
     return torch.isfinite(target).all(dim=1) & (label != Command.MIDDLE.row)
 
 

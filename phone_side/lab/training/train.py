@@ -80,9 +80,9 @@ class TrainConfig:
     # own head when it decides from the layout, else an auxiliary one; 0 turns it off
     # (docs/policy.md, the layout)
     layout_weight: float = 0.0
-    # weight of V's MIDDLE row against the expert's way back to the centre line on the frames
-    # of the other labels (routes that record geometry); 0: that row learns from MIDDLE routes
-    # alone (docs/policy.md, the centre everywhere)
+    # weight of V's MIDDLE row against the expert's way back to the centre line on wait frames
+    # (recorded while the car waited for slow advice, docs/dataset.md), which teach nothing of
+    # the paper's loss; 0: they teach only the geometry and layout heads (docs/policy.md)
     centre_weight: float = 0.0
     val_frac: float = 0.15  # of each label's routes held out
     frame_stride: int = 1  # use every n-th frame of each route
@@ -157,6 +157,7 @@ class Samples:
     throttle: np.ndarray  # (N,) float32
     geometry: np.ndarray  # (N, 4) float32, GEOMETRY_FIELDS; NaN rows where a route has none
     layout: np.ndarray  # (N, *LAYOUT_HW) uint8 LAYOUT_CLASSES; UNKNOWN_LAYOUT where none
+    waiting: np.ndarray  # (N,) bool: a wait frame (its route's extra says "waiting")
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -176,7 +177,14 @@ def load_samples(routes: list[Route], profile: CameraProfile, stride: int, desc:
         throttle=np.array([f.throttle for _, f in frames], np.float32),
         geometry=_per_frame([r.geometry for r in routes], routes, unknown, stride),
         layout=_per_frame([r.layout for r in routes], routes, no_layout, stride),
+        waiting=np.array([is_wait_route(r) for r in routes for _ in r.frames[::stride]], bool),
     )
+
+
+def is_wait_route(route: Route) -> bool:
+    """Its frames were recorded while the car waited for advice (phone_side.lab.training.waits):
+    their label is the side the expert would take, not the row the car drove on."""
+    return route.extra.get("waiting") is True
 
 
 def _per_frame(
@@ -266,28 +274,29 @@ class AuxHeads(torch.nn.Module):
 def evaluate(
     net: PolicyNet, s: Samples, k: float, batch_size: int, aux: AuxHeads | None = None
 ) -> dict[str, float]:
-    """Offline metrics: the loss, class accuracy, action MSE of each class's own row of V, the
-    MIDDLE row's steering error against the expert's way back to the centre line on frames of
-    the other labels (where geometry is known), and with `aux` the share of each geometry
-    field's variance its head explains (R^2) and the share of patches whose main layout class
-    its head names."""
+    """Offline metrics: the loss, class accuracy and action MSE of each class's own row of V
+    (wait frames left out: they teach none of these), the MIDDLE row's steering error against
+    the expert's way back to the centre line on wait frames, and with `aux` the share of each
+    geometry field's variance its head explains (R^2) and the share of patches whose main
+    layout class its head names."""
     net.train(False)
     sums: dict[str, float] = {"loss": 0.0, "correct": 0.0}
     predicted = []
     layout_hits = layout_patches = 0
     per_class = np.zeros((3, 3))  # rows: class; cols: count, steer sq err, throttle sq err
-    centre_sums = np.zeros(2)  # frames of other labels with geometry, MIDDLE row's sq err
+    centre_sums = np.zeros(2)  # wait frames of other labels with geometry, MIDDLE row's sq err
     rng = np.random.default_rng(0)
     for start in range(0, len(s), batch_size):
         idx = np.arange(start, min(start + batch_size, len(s)))
         x, label, steering, throttle, geometry, layout = make_batch(s, idx, None, rng)
         tokens = net.backbone.tokens(x)
         V, logits, own_layout = net.decide(tokens)
-        centre = centre_targets(geometry)
-        off_label = centre_frames(label, centre)
+        waiting = torch.from_numpy(s.waiting[idx])
+        centre = centre_targets(geometry, waiting)
+        taught = centre_frames(label, centre)
         centre_sums += [
-            float(off_label.sum()),
-            float(((V[off_label, Command.MIDDLE.row, 0] - centre[off_label, 0]) ** 2).sum()),
+            float(taught.sum()),
+            float(((V[taught, Command.MIDDLE.row, 0] - centre[taught, 0]) ** 2).sum()),
         ]
         if aux is not None and aux.geometry is not None:
             predicted.append(aux.geometry(tokens[:, 0]).numpy())
@@ -298,10 +307,13 @@ def evaluate(
             guess = layout_logits[known].argmax(-1)
             layout_hits += int((guess == share.argmax(-1)).sum())
             layout_patches += guess.numel()
+        paper = ~waiting
+        V, logits, label = V[paper], logits[paper], label[paper]
+        steering, throttle = steering[paper], throttle[paper]
         loss, _ = policy_loss(V, logits, label, steering, throttle, k)
-        sums["loss"] += float(loss) * len(idx)
+        sums["loss"] += float(loss) * len(label)
         sums["correct"] += float((logits.argmax(-1) == label).sum())
-        V_c = V[torch.arange(len(idx)), label]  # (B, 2)
+        V_c = V[torch.arange(len(label)), label]  # (B, 2)
         for row in range(3):
             m = label == row
             per_class[row] += [
@@ -309,7 +321,7 @@ def evaluate(
                 float(((V_c[m, 0] - steering[m]) ** 2).sum()),
                 float(((V_c[m, 1] - throttle[m]) ** 2).sum()),
             ]
-    n = max(len(s), 1)
+    n = max(int((~s.waiting).sum()), 1)
     metrics = {"loss": sums["loss"] / n, "class_acc": sums["correct"] / n, "samples": len(s)}
     for c in Command:
         count, steer, thr = per_class[c.row]
@@ -329,12 +341,12 @@ def evaluate(
     return metrics
 
 
-def centre_targets(geometry: torch.Tensor) -> torch.Tensor:
-    """(B, 2): the expert's MIDDLE action for each frame's offset and heading (geometry's first
-    two fields), NaN where the frame has no geometry."""
+def centre_targets(geometry: torch.Tensor, waiting: torch.Tensor) -> torch.Tensor:
+    """(B, 2): the expert's MIDDLE action for each wait frame's offset and heading (geometry's
+    first two fields), NaN where the frame is not a wait frame or has no geometry."""
     rows = [
-        keep_centre(float(offset), float(yaw)) if math.isfinite(offset + yaw) else (math.nan,) * 2
-        for offset, yaw in geometry[:, :2].tolist()
+        keep_centre(offset, yaw) if wait and math.isfinite(offset + yaw) else (math.nan,) * 2
+        for (offset, yaw), wait in zip(geometry[:, :2].tolist(), waiting.tolist(), strict=True)
     ]
     return torch.tensor(rows, dtype=torch.float32).reshape(-1, 2)
 
@@ -464,10 +476,14 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
             )
             tokens = net.backbone.tokens(x)
             V, logits, own_layout = net.decide(tokens)
-            loss, parts = policy_loss(V, logits, label, steering, throttle, cfg.k)
+            waiting = torch.from_numpy(train_s.waiting[idx])
+            paper = ~waiting
+            loss, parts = policy_loss(
+                V[paper], logits[paper], label[paper], steering[paper], throttle[paper], cfg.k
+            )
             loss = loss + aux.loss(tokens, geometry, layout, own_layout)
             if cfg.centre_weight:
-                target = centre_targets(geometry)
+                target = centre_targets(geometry, waiting)
                 loss = loss + cfg.centre_weight * centre_loss(V, label, target)
             opt.zero_grad(set_to_none=True)
             loss.backward()

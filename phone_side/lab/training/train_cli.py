@@ -44,7 +44,7 @@ def register(subparsers: Any) -> None:
         type=float,
         default=0.0,
         help="weight of V's MIDDLE row against the expert's way back to the centre line on "
-        "frames of the other labels (routes from the simulator); 0: MIDDLE routes alone",
+        "wait frames (routes the recipe's wait rounds record, docs/dataset.md); 0: off",
     )
     p.add_argument(
         "--decide-from",

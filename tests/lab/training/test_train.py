@@ -5,6 +5,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import torch
 
 import phone_side.lab.training.train as train_mod
 from phone_side.car.dataset import GEOMETRY_FIELDS, DatasetError, load_dataset, read_image_rgb
@@ -81,20 +82,45 @@ def test_layout_head_trains_where_routes_record_a_layout(tmp_path: Path) -> None
         _cfg(sim, tmp_path / "x.pt", layout_weight=-1.0)
 
 
-def test_the_centre_weight_teaches_the_middle_row_on_the_other_labels(tmp_path: Path) -> None:
+def _mark_waiting(root: Path, labels: set[str]) -> None:
+    """Make the routes of `labels` wait routes, as phone_side.lab.training.waits writes them."""
+    for meta_file in root.glob("*/route.json"):
+        meta = json.loads(meta_file.read_text())
+        if meta["label"] in labels:
+            meta["extra"] = {**meta.get("extra", {}), "waiting": True}
+            meta_file.write_text(json.dumps(meta))
+
+
+def test_the_centre_weight_teaches_the_middle_row_on_wait_frames(tmp_path: Path) -> None:
     sim = write_synthetic_dataset(tmp_path / "sim", routes=6, frames=6, geometry=True)
     for table in sim.glob("*/geometry.csv"):  # every car 0.4 m right of the centre line
         header, *rows = table.read_text().splitlines()
         table.write_text("\n".join([header, *(f"{r.split(',')[0]},-0.4,0,1,0" for r in rows)]))
     no_flip = AugmentConfig(flip_prob=0.0)  # a flip would put half of them left of it
     kw = {"epochs": 4, "val_frac": 0.0, "geometry_weight": 0.0, "lr": 3e-3, "augment": no_flip}
+    assert "centre_steer_mse" not in train(_cfg(sim, tmp_path / "none.pt", centre_weight=5.0, **kw))
+    _mark_waiting(sim, {"LEFT", "RIGHT"})
     off = train(_cfg(sim, tmp_path / "off.pt", **kw))
     on = train(_cfg(sim, tmp_path / "on.pt", centre_weight=5.0, **kw))
     assert on["centre_steer_mse"] < 0.5 * off["centre_steer_mse"]
+    # the paper's metrics leave the wait frames out: only the MIDDLE routes are left for them
+    assert "steer_mse_MIDDLE" in on and "steer_mse_LEFT" not in on
     car = write_synthetic_dataset(tmp_path / "car", routes=6, frames=2)  # no geometry recorded
+    _mark_waiting(car, {"LEFT", "RIGHT"})
     assert "centre_steer_mse" not in train(_cfg(car, tmp_path / "c.pt", centre_weight=1.0))
     with pytest.raises(ValueError, match="centre_weight"):
         _cfg(sim, tmp_path / "x.pt", centre_weight=-1.0)
+
+
+def test_wait_frames_teach_nothing_of_the_papers_loss(dataset_dir: Path, tmp_path: Path) -> None:
+    start = tmp_path / "start.pt"
+    train(_cfg(dataset_dir, start, epochs=1))
+    _mark_waiting(dataset_dir, {"LEFT", "MIDDLE", "RIGHT"})
+    quiet = {"geometry_weight": 0.0, "weight_decay": 0.0, "init": str(start), "val_frac": 0.0}
+    train(_cfg(dataset_dir, tmp_path / "waits.pt", **quiet))
+    before = load_checkpoint(start).state_dict
+    after = load_checkpoint(tmp_path / "waits.pt").state_dict
+    assert all(torch.equal(before[k], after[k]) for k in before)
 
 
 def test_a_policy_deciding_from_the_layout_keeps_its_layout_head(tmp_path: Path) -> None:
