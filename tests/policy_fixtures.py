@@ -67,3 +67,18 @@ def tiny_net() -> PolicyNet:
         torch.nn.init.normal_(head.weight, std=0.5)
         torch.nn.init.normal_(head.bias, std=0.5)
     return net.eval()
+
+
+@pytest.fixture(scope="session")
+def random_policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An untrained policy of the default size: closed-loop trials end fast, which is all the
+    evaluation and the wait rounds' tests need."""
+    import torch
+
+    from phone_side.car.policy.checkpoint import Checkpoint, save_checkpoint
+    from phone_side.car.policy.vit import SIZES
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("policy") / "random.pt"
+    save_checkpoint(path, Checkpoint(SIZES["micro"], "sim", PolicyNet(SIZES["micro"]).state_dict()))
+    return path

@@ -87,8 +87,15 @@ class Driver:
             stepped=True,
         )
 
-    def run(self, seed: int, on_tick: Callable[[TickReport], None] | None = None) -> TrialResult:
-        """One episode from `seed`; `on_tick` sees every tick (a live view, `--rerun`)."""
+    def run(
+        self,
+        seed: int,
+        on_tick: Callable[[TickReport], None] | None = None,
+        before_tick: Callable[[], None] | None = None,
+    ) -> TrialResult:
+        """One episode from `seed`; `on_tick` sees every tick (a live view, `--rerun`), and
+        `before_tick` is called before each, while the simulator is where the tick's frame was
+        taken (the wait rounds label that state)."""
         self.platform.reset(seed)
         self.loop.reset()
         if self.gate is not None:
@@ -100,6 +107,8 @@ class Driver:
         t_start_ns = self.clock.now_ns()
         wall_start_ns = time.monotonic_ns()
         while not self.platform.done and ticks < self.max_ticks:
+            if before_tick is not None:
+                before_tick()
             report = self.loop.tick()
             ticks += 1
             if report.decision.mode is Mode.ADVISED:

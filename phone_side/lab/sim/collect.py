@@ -361,6 +361,14 @@ def register(subparsers: Any) -> None:
         help="drive each scenario as one course, every group on the oracle's side (written as "
         "one route per run of equal label)",
     )
+    parser.add_argument(
+        "--wait-latency",
+        type=float,
+        metavar="S",
+        help="with --policy: drive each scenario once as a course through the car's own control "
+        "loop, advised by the oracle S seconds late, and write only the frames the car waited "
+        "on (wait routes, docs/dataset.md; the camera is the policy's)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -370,21 +378,32 @@ def run(args: argparse.Namespace) -> int:
     if args.routes < 1 or not math.isfinite(args.noise) or args.noise < 0:
         print("codriver-car collect: error: --routes must be >= 1 and --noise >= 0")
         return 2
+    if args.wait_latency is not None and (args.policy is None or not args.wait_latency > 0):
+        print("codriver-car collect: error: --wait-latency needs --policy and a latency > 0 s")
+        return 2
     try:
-        summary = collect(
-            args.out,
-            args.scenario,
-            args.routes,
-            seed=args.seed,
-            control_hz=args.hz,
-            noise=SteeringNoise(scale=args.noise),
-            camera=args.camera,
-            workers=max(1, args.workers),
-            policy=args.policy,
-            prefix=args.prefix,
-            courses=args.courses,
-            progress=not args.no_progress,
-        )
+        if args.wait_latency is not None:
+            from phone_side.lab.training.waits import collect_waits
+
+            summary = collect_waits(
+                args.out, args.scenario, args.policy, args.wait_latency, args.hz,
+                seed=args.seed, workers=max(1, args.workers),
+            )  # fmt: skip
+        else:
+            summary = collect(
+                args.out,
+                args.scenario,
+                args.routes,
+                seed=args.seed,
+                control_hz=args.hz,
+                noise=SteeringNoise(scale=args.noise),
+                camera=args.camera,
+                workers=max(1, args.workers),
+                policy=args.policy,
+                prefix=args.prefix,
+                courses=args.courses,
+                progress=not args.no_progress,
+            )
     except KeyboardInterrupt:
         log.warning("interrupted: complete routes are kept; rerun the same command to continue")
         return 130
