@@ -7,8 +7,10 @@ every scene drawn fresh by the generator (train split), seen through the phone c
 frame and the car's `iphone` crop; the network decides from the layout it sees (floor, wall,
 obstacle per patch, learnt from the simulator's ground truth; model.py). Then DAgger: the
 trained policy drives new scenes told each route's side, the expert labels the states it
-visits, and training goes on from its weights on all the data. Last, every round's model
-drives the same train-split courses (check.py) and the one that drives the most of them ships:
+visits, and training goes on from its weights on all the data; before the last round trains,
+the policy also drives courses advised late, and what it sees while it waits is kept
+(waits.py). Last, every DAgger round's model drives the same train-split courses (check.py)
+and the one that drives the most of them ships:
 the rounds' models spread widely, and offline loss does not say which drives best. Every step
 is skipped when its output is already complete, so an interrupted run continues where it
 stopped.
@@ -62,6 +64,17 @@ class Recipe:
     keep: str = "last"  # each round's last epoch: the check, not the val loss, picks (step 5)
     seed: int = 0
     check_scenes: tuple[tuple[str, int], ...] = CHECK_SCENES  # (family, seeds) of check.py
+    # The last round also records what its policy sees while it waits for advice this late
+    # (waits.py), driving train courses (family, first seed, count; seeds clear of the
+    # check's), and V's MIDDLE row learns the way back to the centre line there with this
+    # weight (docs/policy.md, "Waiting in the data")
+    waits: tuple[tuple[str, int, int], ...] = (
+        ("two", 100, 8),
+        ("three", 100, 4),
+        ("mirror", 108, 4),
+    )
+    waits_latency_s: float = 8.0
+    centre_weight: float = 1.0
 
 
 RECIPES = {
@@ -70,7 +83,7 @@ RECIPES = {
         "a minute-long run of every step (tests)",
         scenes=1, dagger=((("single", 1), ("furnished", 1)),), epochs=1, dagger_epochs=1,
         camera="sim",
-        check_scenes=(("one", 1),),
+        check_scenes=(("one", 1),), waits=(("one", 100, 1),), waits_latency_s=2.0,
     ),
 }  # fmt: skip
 
@@ -84,6 +97,7 @@ def run_recipe(
     from phone_side.lab.sim.generate import emptied_twin, write_scenes
     from phone_side.lab.training.augment import AUGMENT_PRESETS
     from phone_side.lab.training.train import TrainConfig, train
+    from phone_side.lab.training.waits import collect_waits
 
     work.mkdir(parents=True, exist_ok=True)
     routes_dir = work / "routes"
@@ -122,6 +136,21 @@ def run_recipe(
             f"collect {tag}", t0, routes=summary.written + summary.skipped,
             frames=summary.frames, failed=len(summary.failed),
         )  # fmt: skip
+
+    def waits(model: Path) -> None:
+        t0 = time.monotonic()
+        courses = []
+        for family, first_seed, count in recipe.waits:
+            courses += write_scenes(
+                work / "scenes", family, "train", range(first_seed, first_seed + count)
+            )
+        summary = collect_waits(
+            routes_dir, [str(c) for c in courses], str(model), recipe.waits_latency_s, recipe.hz,
+            seed=recipe.seed, workers=workers,
+        )  # fmt: skip
+        step(
+            "collect waits", t0, courses=len(courses), routes=summary.written, frames=summary.frames
+        )
 
     def fit(model: Path, tag: str, **kwargs: Any) -> dict[str, Any]:
         t0 = time.monotonic()
@@ -174,20 +203,30 @@ def run_recipe(
             fresh += scenes(family, range(first, first + count), f"round {r} {family}")
             first += count
         gather(fresh, f"dagger {r}", policy=str(model), prefix=f"dagger{r}_")
+        last = r == len(recipe.dagger)
+        if last and recipe.waits:
+            waits(model)
         nxt = work / f"round{r}.pt"
         if not trained(nxt):
             fit(
-                nxt, f"round {r}", epochs=recipe.dagger_epochs, lr=recipe.dagger_lr, init=str(model)
-            )
+                nxt, f"round {r}", epochs=recipe.dagger_epochs, lr=recipe.dagger_lr,
+                init=str(model), centre_weight=recipe.centre_weight if last else 0.0,
+            )  # fmt: skip
         model = nxt
         rounds.append(model)
     check_scenes = write_check_scenes(work / "check", recipe.check_scenes)
-    passed = [check(m, check_scenes) for m in rounds]
-    best = max(range(len(rounds)), key=lambda i: (passed[i], i))  # a tie: the later round
+    # the DAgger rounds compete (round 0 only with none): round 0 has never driven into its
+    # own mistakes, never shipped, and its check is the minutes the wait round costs
+    first = 1 if len(rounds) > 1 else 0
+    passed = [check(m, check_scenes) for m in rounds[first:]]
+    best = first + max(range(len(passed)), key=lambda i: (passed[i], i))  # a tie: the later
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(rounds[best], out)
     report["seconds"] = round(time.monotonic() - t_start, 1)
-    report["check"] = {"courses": len(check_scenes), "passed": passed, "chosen": best}
+    report["check"] = {
+        "courses": len(check_scenes), "rounds": list(range(first, len(rounds))),
+        "passed": passed, "chosen": best,
+    }  # fmt: skip
     report["model"] = str(out)
     (work / "recipe.json").write_text(json.dumps(report, indent=1) + "\n")
     return report

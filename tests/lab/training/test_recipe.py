@@ -10,7 +10,7 @@ from pathlib import Path
 from phone_side.car.dataset import load_dataset
 from phone_side.car.policy.load import load_policy
 from phone_side.lab.training.recipe import RECIPES, _checked, run_recipe, trained
-from phone_side.lab.training.train import state_path
+from phone_side.lab.training.train import is_wait_route, state_path
 
 
 def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
@@ -19,10 +19,14 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     steps = [s["step"] for s in report["steps"]]
     assert steps == [
         "scenes round 0", "collect round 0", "train round 0",
-        "scenes round 1 single", "scenes round 1 furnished", "collect dagger 1", "train round 1",
-        "check round0", "check round1",
+        "scenes round 1 single", "scenes round 1 furnished", "collect dagger 1", "collect waits",
+        "train round 1", "check round1",
     ]  # fmt: skip
-    routes = load_dataset(tmp_path / "work" / "routes").routes
+    everything = load_dataset(tmp_path / "work" / "routes").routes
+    # the last round drives its course advised 2 s late; a drive begins as a wait
+    waits = [r for r in everything if is_wait_route(r)]
+    assert waits and all(r.id.startswith("slow000_train-one-100.") for r in waits)
+    routes = [r for r in everything if not is_wait_route(r)]
     # the MIDDLE route drives the LEFT and RIGHT routes' hall without its group
     scenes = {r.label.value: r.extra["scenario"] for r in routes if r.extra["driver"] == "expert"}
     assert scenes == {
@@ -41,14 +45,14 @@ def test_a_tiny_recipe_makes_a_model_with_dagger_data(tmp_path: Path) -> None:
     policy = load_policy(tmp_path / "model.pt")
     assert policy.profile.name == "sim"
     check = json.loads((tmp_path / "work" / "recipe.json").read_text())["check"]
-    assert check["courses"] == 1 and len(check["passed"]) == 2
+    assert check["courses"] == 1 and check["rounds"] == [1] and len(check["passed"]) == 1
     chosen = tmp_path / "work" / f"round{check['chosen']}.pt"  # the round that drove the most
     assert (tmp_path / "model.pt").read_bytes() == chosen.read_bytes()
     # a second run finds every step done, the checks too, and only copies the model again
     again = run_recipe(recipe, tmp_path / "work", tmp_path / "model.pt", workers=1, threads=1)
     assert [s["step"] for s in again["steps"]] == [
         "scenes round 0", "collect round 0", "scenes round 1 single", "scenes round 1 furnished",
-        "collect dagger 1",
+        "collect dagger 1", "collect waits",
     ]  # fmt: skip
 
 
