@@ -385,25 +385,29 @@ def run(args: argparse.Namespace) -> int:
         if args.wait_latency is not None:
             from phone_side.lab.training.waits import collect_waits
 
-            summary = collect_waits(
+            waits = collect_waits(
                 args.out, args.scenario, args.policy, args.wait_latency, args.hz,
                 seed=args.seed, workers=max(1, args.workers),
             )  # fmt: skip
-        else:
-            summary = collect(
-                args.out,
-                args.scenario,
-                args.routes,
-                seed=args.seed,
-                control_hz=args.hz,
-                noise=SteeringNoise(scale=args.noise),
-                camera=args.camera,
-                workers=max(1, args.workers),
-                policy=args.policy,
-                prefix=args.prefix,
-                courses=args.courses,
-                progress=not args.no_progress,
+            print(
+                f"{waits.written} wait routes written ({waits.frames} frames), {waits.skipped} "
+                f"courses driven before, in {waits.seconds:.1f} s -> {args.out}"
             )
+            return 0
+        summary = collect(
+            args.out,
+            args.scenario,
+            args.routes,
+            seed=args.seed,
+            control_hz=args.hz,
+            noise=SteeringNoise(scale=args.noise),
+            camera=args.camera,
+            workers=max(1, args.workers),
+            policy=args.policy,
+            prefix=args.prefix,
+            courses=args.courses,
+            progress=not args.no_progress,
+        )
     except KeyboardInterrupt:
         log.warning("interrupted: complete routes are kept; rerun the same command to continue")
         return 130

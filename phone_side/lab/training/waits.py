@@ -21,14 +21,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from phone_side.lab.sim.collect import CollectSummary
-
 if TYPE_CHECKING:  # the simulator and the car's loop load only where a course is driven
     from phone_side.car.control_loop import TickReport
     from phone_side.car.dataset import RouteWriter
     from phone_side.lab.evaluation.trial import Driver
 
 ORACLE = "oracle"
+
+
+@dataclass
+class WaitSummary:
+    written: int = 0  # wait routes
+    skipped: int = 0  # courses driven before
+    frames: int = 0
+    seconds: float = 0.0
 
 
 def collect_waits(
@@ -39,7 +45,7 @@ def collect_waits(
     control_hz: float,
     seed: int = 0,
     workers: int = 1,
-) -> CollectSummary:
+) -> WaitSummary:
     """Drive each course once with `policy` (seed + its index), the oracle answering
     `latency_s` late, and write its wait frames at `control_hz` into `out`: a route per run of
     one label, `slowNNN_COURSE.RR` (RR counts runs of label and waiting alike). A course done
@@ -53,12 +59,13 @@ def collect_waits(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     todo = [(i, c) for i, c in enumerate(courses) if not _done_mark(out, i, c).exists()]
-    summary = CollectSummary(skipped=len(courses) - len(todo))
+    summary = WaitSummary(skipped=len(courses) - len(todo))
     if todo:
         endpoint = free_local_endpoint()
         with ServerProcess(eval_advisor_args(ORACLE, endpoint)):
             job = _Job(out, policy, latency_s, control_hz, seed, endpoint)
-            parts = [todo[w::workers] for w in range(max(1, min(workers, len(todo))))]
+            n = max(1, min(workers, len(todo)))
+            parts = [todo[w::n] for w in range(n)]
             if len(parts) == 1:
                 done = [job(parts[0])]
             else:
@@ -86,14 +93,14 @@ class _Job:
     seed: int
     endpoint: str
 
-    def __call__(self, courses: list[tuple[int, str]]) -> CollectSummary:
+    def __call__(self, courses: list[tuple[int, str]]) -> WaitSummary:
         from phone_side.car.settings import DriveSettings
         from phone_side.lab.evaluation.server_process import eval_prefix
         from phone_side.lab.evaluation.settings import TrialSettings
         from phone_side.lab.evaluation.trial import Driver
         from shared import SessionConfig, open_session
 
-        summary = CollectSummary()
+        summary = WaitSummary()
         config = SessionConfig(mode="peer", listen=("tcp/127.0.0.1:0",), connect=(self.endpoint,))
         with open_session(config) as session:
             for index, course in courses:
